@@ -1,0 +1,43 @@
+"""gearjax: a differentiable two-stage helical gearbox vibration model in JAX.
+
+Importing gearjax enables JAX's float64 mode (`jax_enable_x64`): this is the one place
+the library sets a global flag, because the model is wrong in float32 (rotations grow to
+tens of radians while mesh deflections are micrometres; PHYSICS.md 6).
+"""
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+from .contact import contact_line_lengths as contact_line_lengths  # noqa: E402
+from .contact import flank_segments as flank_segments  # noqa: E402
+from .contact import pair_positions as pair_positions  # noqa: E402
+from .friction import ConstantFriction as ConstantFriction  # noqa: E402
+from .friction import NoFriction as NoFriction  # noqa: E402
+from .friction import Oil as Oil  # noqa: E402
+from .friction import XuKahramanEHL as XuKahramanEHL  # noqa: E402
+from .friction import xu_kahraman_mu as xu_kahraman_mu  # noqa: E402
+from .gearbox import Bearing as Bearing  # noqa: E402
+from .gearbox import DOF_NAMES as DOF_NAMES  # noqa: E402
+from .gearbox import Gearbox as Gearbox  # noqa: E402
+from .gearbox import GearStage as GearStage  # noqa: E402
+from .gearbox import Motor as Motor  # noqa: E402
+from .gearbox import OperatingPoint as OperatingPoint  # noqa: E402
+from .gearbox import Sensor as Sensor  # noqa: E402
+from .gearbox import Shaft as Shaft  # noqa: E402
+from .geometry import stage_geometry as stage_geometry  # noqa: E402
+from .io import GearboxFileError as GearboxFileError  # noqa: E402
+from .io import load_gearbox as load_gearbox  # noqa: E402
+from .io import thesis_gearbox as thesis_gearbox  # noqa: E402
+from .simulate import Response as Response  # noqa: E402
+from .simulate import SimulationError as SimulationError  # noqa: E402
+from .simulate import simulate as simulate  # noqa: E402
+from .spectrum import amplitude_spectrum as amplitude_spectrum  # noqa: E402
+from .spectrum import line_amplitude as line_amplitude  # noqa: E402
+from .spectrum import mesh_lines as mesh_lines  # noqa: E402
+from .stiffness import ContactLineStiffness as ContactLineStiffness  # noqa: E402
+from .stiffness import MeanStiffness as MeanStiffness  # noqa: E402
+from .stiffness import iso6336_stiffness as iso6336_stiffness  # noqa: E402
+from .stiffness import potential_energy_stiffness_density as potential_energy_stiffness_density  # noqa: E402
+
+__version__ = "0.1.0"

@@ -1,0 +1,202 @@
+"""The 18-DOF equations of motion (PHYSICS.md section 5; thesis Eqs 5.57-5.74 corrected).
+
+State (37 values): `q` (18 DOF, rotations relative to the nominal rotation
+`phi_k = theta_k - Omega_k t` then translations x, y, z of p1, g1, p2, g2), `v = dq/dt`
+(18) and the integral of the motor speed error (1). Rotations relative to the nominal
+rotation keep micrometre deflections resolvable in float64 after long runs.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from .contact import contact_line_lengths, flank_segments, mean_contact_length, pair_positions
+from .friction import NoFriction, effective_modulus, friction_loads
+from .geometry import StageGeometry, stage_geometry
+from .stiffness import equivalent_mass, mesh_damping
+
+N_DOF = 18
+N_STATE = 2 * N_DOF + 1
+ROT = {"m": 0, "p1": 1, "g1": 2, "p2": 3, "g2": 4, "L": 5}
+
+
+def trans_index(body: int, axis: int) -> int:
+    """Index in q of translation `axis` (0 x, 1 y, 2 z) of gear body 0..3 (p1, g1, p2, g2)."""
+    return 6 + 3 * body + axis
+
+
+class Model(NamedTuple):
+    """Everything the vector field needs, derived once per simulation (SI)."""
+
+    gearbox: object
+    op: object
+    geoms: tuple  # StageGeometry per stage
+    omega_nom: jnp.ndarray  # (6,) nominal speeds (rad/s)
+    mass: jnp.ndarray  # (18,) diagonal mass matrix (kg, kg m^2)
+    l_mean: tuple  # mean contact length per stage (m)
+    c_mesh: tuple  # mesh damping per stage (N s/m)
+    e_eff: tuple  # effective modulus per stage (Pa)
+    eta0: jnp.ndarray  # inlet dynamic viscosity (Pa s)
+    k_p: jnp.ndarray  # controller gains
+    k_i: jnp.ndarray
+    feedforward: jnp.ndarray  # motor feed-forward torque (N m)
+
+
+def build_model(gearbox, op) -> Model:
+    """Derive geometry, masses, damping and controller gains for `gearbox` at `op`."""
+    geoms = tuple(stage_geometry(s) for s in gearbox.stages)
+    ratios = jnp.asarray(gearbox.speed_ratios())
+    omega = op.speed * ratios
+    s1, s2 = gearbox.stages
+    inertias = jnp.stack([jnp.asarray(gearbox.motor.inertia, float), s1.inertia_p, s1.inertia_g,
+                          s2.inertia_p, s2.inertia_g, jnp.asarray(gearbox.load_inertia, float)])
+    masses = jnp.stack([s1.mass_p, s1.mass_g, s2.mass_p, s2.mass_g])
+    mass = jnp.concatenate([inertias, jnp.repeat(masses, 3)])
+    l_mean, c_mesh, e_eff = [], [], []
+    for s, g in zip(gearbox.stages, geoms):
+        lm = mean_contact_length(g, s.wear_depth, s.b, s.spur)
+        m_e = equivalent_mass(g.r_bp, g.r_bg, s.inertia_p, s.inertia_g)
+        l_mean.append(lm)
+        c_mesh.append(mesh_damping(s.damping_ratio, s.stiffness_density * lm, m_e))
+        e_eff.append(effective_modulus(s.young_modulus, s.poisson_ratio, s.young_modulus, s.poisson_ratio))
+    j_eq = jnp.sum(inertias * ratios**2)
+    wc, zeta = gearbox.motor.bandwidth, gearbox.motor.zeta
+    return Model(
+        gearbox=gearbox, op=op, geoms=geoms, omega_nom=omega, mass=mass,
+        l_mean=tuple(l_mean), c_mesh=tuple(c_mesh), e_eff=tuple(e_eff),
+        eta0=gearbox.oil.dynamic_viscosity(op.oil_temperature),
+        k_p=2 * zeta * wc * j_eq, k_i=wc**2 * j_eq, feedforward=op.load_torque * ratios[-1],
+    )
+
+
+class StageState(NamedTuple):
+    """Mesh quantities of one stage at one instant."""
+
+    deflection: jnp.ndarray  # lambda (m), along the line of action incl. axial term
+    l_sum: jnp.ndarray  # total contact-line length (m)
+    stiffness: jnp.ndarray  # K_t (N/m)
+    force: jnp.ndarray  # F = K lambda + C dlambda/dt (N), = F_n cos(beta_b)
+    friction_force: jnp.ndarray  # F_f (N)
+    friction_torque_p: jnp.ndarray  # T_fp (N m)
+    friction_torque_g: jnp.ndarray  # T_fg (N m)
+    friction_power: jnp.ndarray  # W (<= 0)
+
+
+def stage_state(model: Model, j: int, t, q, v, friction=None) -> StageState:
+    """Mesh deflection, stiffness, force and friction loads of stage j (0 or 1)."""
+    gb = model.gearbox
+    s, g = gb.stages[j], model.geoms[j]
+    ip, ig = (ROT["p1"], ROT["g1"]) if j == 0 else (ROT["p2"], ROT["g2"])
+    bp, bg = 2 * j, 2 * j + 1
+    sign_tan = s.hand * jnp.tan(g.beta_b)
+
+    def lam(x):
+        return (g.r_bp * x[ip] - g.r_bg * x[ig] + x[trans_index(bp, 1)] - x[trans_index(bg, 1)]
+                + sign_tan * (x[trans_index(bp, 2)] - x[trans_index(bg, 2)]))
+
+    defl, defl_dot = lam(q), lam(v)
+    s_along = g.r_bp * (model.omega_nom[ip] * t + q[ip])
+    DL = pair_positions(s_along, g.p_bt, s.n_pairs, s.mesh_phase)
+    l_sum = jnp.sum(contact_line_lengths(DL, g, s.wear_depth, s.spur, s.b))
+    K = gb.mesh_stiffness.stiffness(s.stiffness_density, l_sum, model.l_mean[j])
+    F = K * defl + model.c_mesh[j] * defl_dot
+    friction = gb.friction if friction is None else friction
+    if isinstance(friction, NoFriction):
+        zero = jnp.zeros(())
+        ff = tp = tg = pw = zero
+    else:
+        segs = flank_segments(DL, g, s.wear_depth, s.spur, s.b)
+        wp = model.omega_nom[ip] + v[ip]
+        wg = model.omega_nom[ig] + v[ig]
+        ff, tp, tg, pw = friction_loads(friction, segs, g, wp, wg, F / jnp.cos(g.beta_b), l_sum,
+                                        model.e_eff[j], model.eta0, s.roughness)
+    return StageState(defl, l_sum, K, F, ff, tp, tg, pw)
+
+
+def generalized_forces(model: Model, t, q, v, e_int, friction=None):
+    """Right-hand side `f(t, q, v)` of `M q'' = f` (N, N m), including motor and load."""
+    gb = model.gearbox
+    f = jnp.zeros(N_DOF)
+    # shafts / couplings between rotating bodies (m-p1, g1-p2, g2-L)
+    for k, (a, b) in enumerate(((0, 1), (2, 3), (4, 5))):
+        sh = gb.shafts[k]
+        torque = sh.stiffness * (q[a] - q[b]) + sh.damping * (v[a] - v[b])
+        f = f.at[a].add(-torque).at[b].add(torque)
+    # meshes
+    for j in range(2):
+        st = stage_state(model, j, t, q, v, friction)
+        s, g = gb.stages[j], model.geoms[j]
+        ip, ig = (1, 2) if j == 0 else (3, 4)
+        bp, bg = 2 * j, 2 * j + 1
+        axial = s.hand * jnp.tan(g.beta_b) * st.force
+        f = f.at[ip].add(-(g.r_bp * st.force + st.friction_torque_p))
+        f = f.at[ig].add(g.r_bg * st.force + st.friction_torque_g)
+        f = f.at[trans_index(bp, 1)].add(-st.force).at[trans_index(bg, 1)].add(st.force)
+        f = f.at[trans_index(bp, 2)].add(-axial).at[trans_index(bg, 2)].add(axial)
+        f = f.at[trans_index(bp, 0)].add(st.friction_force).at[trans_index(bg, 0)].add(-st.friction_force)
+    # bearings
+    k_b = jnp.concatenate([br.stiffness for br in gb.bearings])
+    c_b = jnp.concatenate([br.damping for br in gb.bearings])
+    f = f.at[6:].add(-k_b * q[6:] - c_b * v[6:])
+    # motor (PI on speed + feed-forward) and load
+    err = -v[0]
+    f = f.at[0].add(model.feedforward + model.k_p * err + model.k_i * e_int)
+    f = f.at[5].add(-model.op.load_torque)
+    return f
+
+
+def vector_field(t, y, model: Model):
+    """`dy/dt` of the 37-value state (diffrax signature `(t, y, args)`)."""
+    q, v, e_int = y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF]
+    acc = generalized_forces(model, t, q, v, e_int) / model.mass
+    return jnp.concatenate([v, acc, (-v[0])[None]])
+
+
+def total_energy(model: Model, t, y):
+    """Kinetic + elastic energy (J) with the mesh stiffness of `model` at time t. Exact
+    invariant only for constant stiffness, no damping, no friction, no external torque."""
+    q, v = y[:N_DOF], y[N_DOF:2 * N_DOF]
+    gb = model.gearbox
+    vel = v.at[:6].add(model.omega_nom)
+    e = 0.5 * jnp.sum(model.mass * vel**2)
+    for k, (a, b) in enumerate(((0, 1), (2, 3), (4, 5))):
+        e = e + 0.5 * gb.shafts[k].stiffness * (q[a] - q[b]) ** 2
+    k_b = jnp.concatenate([br.stiffness for br in gb.bearings])
+    e = e + 0.5 * jnp.sum(k_b * q[6:] ** 2)
+    for j in range(2):
+        st = stage_state(model, j, t, q, v, NoFriction())
+        e = e + 0.5 * st.stiffness * st.deflection**2
+    return e
+
+
+def static_equilibrium(model: Model):
+    """Deflections under the mean torques with the mean mesh stiffness and no friction
+    (the motor angle is the reference, phi_m = 0). Used as the initial state so the
+    start-up transient is small. Returns q0 (18,)."""
+    import jax
+
+    from .stiffness import MeanStiffness
+
+    lin = model._replace(gearbox=_with_mean_stiffness(model.gearbox, MeanStiffness()))
+    zeros = jnp.zeros(N_DOF)
+
+    def f(q):
+        return generalized_forces(lin, 0.0, q, zeros, 0.0, NoFriction())
+
+    K = -jax.jacfwd(f)(zeros)
+    f0 = f(zeros)
+    q_red = jnp.linalg.solve(K[1:, 1:], f0[1:])
+    return jnp.concatenate([jnp.zeros(1), q_red])
+
+
+def _with_mean_stiffness(gearbox, stiffness_model):
+    import equinox as eqx
+
+    return eqx.tree_at(lambda g: g.mesh_stiffness, gearbox, stiffness_model)
+
+
+__all__ = ["Model", "StageGeometry", "build_model", "generalized_forces", "vector_field",
+           "total_energy", "static_equilibrium", "stage_state", "N_STATE", "N_DOF", "np"]

@@ -1,0 +1,188 @@
+"""Tooth friction: oil viscosity, EHL kinematics, friction coefficient models and the
+friction force / torques of a stage (PHYSICS.md section 4; thesis 5.7; Xu, Kahraman,
+Anderson & Maddock 2007, J. Tribology 129:779).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+# Xu et al. (2007) regression coefficients b1..b9 (the thesis rounds them).
+XU_B = np.array([-8.916465, 1.03303, 1.036077, -0.354068, 2.812084, -0.100601, 0.752755, -0.390958, 0.620305])
+
+RHO_MIN = 0.5e-3  # m: clamp of the radii of curvature near the base circles (PHYSICS.md 4)
+PH_MIN = 1e6  # Pa: floor of the Hertz pressure (unloaded contact)
+VE_MIN = 1e-3  # m/s: floor of the entrainment speed (V_e^b6 with b6 < 0)
+
+
+class Oil(eqx.Module):
+    """Lubricant described by two catalogue points (ASTM D341 / Walther).
+
+    **Arguments:** `nu40`, `nu100`: kinematic viscosity (m^2/s) at 40 and 100 degC;
+    `density15`: density at 15 degC (kg/m^3); `expansion`: volumetric thermal expansion
+    coefficient (1/K) used for `rho(T) = density15 (1 - expansion (T - 15 degC))`
+    (6.5e-4 1/K, typical of mineral oils; it makes EP 320 read 94 mPa s at 60 degC,
+    the value quoted in PHYSICS.md 4).
+    """
+
+    nu40: float = 320e-6
+    nu100: float = 23.5e-6
+    density15: float = 901.0
+    expansion: float = 6.5e-4
+
+    def kinematic_viscosity(self, temperature):
+        """Kinematic viscosity (m^2/s) at `temperature` (K), Walther equation
+        `log10 log10(nu_cSt + 0.7) = A - B log10(T)` through the two catalogue points."""
+        def w(nu):
+            return jnp.log10(jnp.log10(nu * 1e6 + 0.7))
+        t1, t2 = 313.15, 373.15
+        B = (w(self.nu40) - w(self.nu100)) / (np.log10(t2) - np.log10(t1))
+        A = w(self.nu40) + B * np.log10(t1)
+        return (10.0 ** (10.0 ** (A - B * jnp.log10(temperature))) - 0.7) * 1e-6
+
+    def dynamic_viscosity(self, temperature):
+        """Dynamic viscosity (Pa s) at `temperature` (K)."""
+        rho = self.density15 * (1.0 - self.expansion * (temperature - 288.15))
+        return self.kinematic_viscosity(temperature) * rho
+
+
+class Kinematics(NamedTuple):
+    """Contact kinematics at points along the line of action (all SI)."""
+
+    u1: jnp.ndarray  # pinion surface speed (m/s)
+    u2: jnp.ndarray  # gear surface speed (m/s)
+    v_s: jnp.ndarray  # sliding speed u1 - u2 (m/s)
+    v_e: jnp.ndarray  # entrainment speed (u1 + u2)/2 (m/s)
+    srr: jnp.ndarray  # slide-to-roll ratio 2 (u1 - u2)/(u1 + u2)
+    radius: jnp.ndarray  # effective normal radius of curvature R (m)
+    p_hertz: jnp.ndarray  # maximum Hertz pressure (Pa)
+    rho_p: jnp.ndarray  # transverse arm of the pinion (m), unclamped
+    rho_g: jnp.ndarray  # transverse arm of the gear (m), unclamped
+
+
+def effective_modulus(E1, nu1, E2, nu2):
+    """`E' = 2/[(1 - nu1^2)/E1 + (1 - nu2^2)/E2]` (Pa); thesis Eq 5.38 omits Poisson's ratio."""
+    return 2.0 / ((1.0 - nu1**2) / E1 + (1.0 - nu2**2) / E2)
+
+
+def contact_kinematics(u, geom, omega_p, omega_g, load_per_length, e_eff) -> Kinematics:
+    """Kinematics at transverse position(s) `u` (m from C) for shaft speeds (rad/s).
+
+    `u1 = w_p (L_AC + u)`, `u2 = w_g (L_AB - L_AC - u)`; radii of curvature clamped at
+    0.5 mm for R only; `R = rho_p rho_g/((rho_p + rho_g) cos(beta_b))`;
+    `P_h = sqrt(W' E'/(2 pi R))` with W' the normal load per unit contact-line length (N/m).
+    """
+    rho_p = geom.L_AC + u
+    rho_g = geom.L_AB - geom.L_AC - u
+    u1 = omega_p * rho_p
+    u2 = omega_g * rho_g
+    v_s = u1 - u2
+    v_e = 0.5 * (u1 + u2)
+    srr = v_s / jnp.maximum(v_e, VE_MIN)
+    rp = jnp.maximum(rho_p, RHO_MIN)
+    rg = jnp.maximum(rho_g, RHO_MIN)
+    radius = rp * rg / ((rp + rg) * jnp.cos(geom.beta_b))
+    w = jnp.maximum(load_per_length, 0.0)
+    p_h = jnp.sqrt(w * e_eff / (2.0 * jnp.pi * radius) + PH_MIN**2)
+    return Kinematics(u1, u2, v_s, v_e, srr, radius, p_h, rho_p, rho_g)
+
+
+def xu_kahraman_mu(p_hertz, srr, v_e, eta0, radius, roughness):
+    """Xu-Kahraman EHL friction coefficient magnitude (Xu et al. 2007, thesis Eq 5.36-5.37).
+
+    `mu = exp(f) P_h^b2 |SR|^b3 V_e^b6 nu_0^b7 R^b8`,
+    `f = b1 + b4 |SR| P_h log10(nu_0) + b5 exp(-|SR| P_h log10(nu_0)) + b9 exp(S)`,
+    in the formula's own units: P_h in GPa, nu_0 in mPa s, V_e in m/s, R in m, S in um.
+
+    **Arguments** (SI): `p_hertz` (Pa), `srr` (-), `v_e` (m/s), `eta0` dynamic inlet
+    viscosity (Pa s), `radius` (m), `roughness` composite rms roughness (m).
+
+    Evaluated in log form (one `exp` of a sum of logs), which is the same number with
+    fewer transcendental calls in the time loop. mu -> 0 as SR -> 0 (b3 > 1).
+    """
+    b = XU_B
+    ph = p_hertz * 1e-9
+    nu0 = eta0 * 1e3
+    a = jnp.abs(srr)
+    lg = jnp.log10(nu0)
+    # double-where: log|SR| is -inf at the pitch point; mu and its gradient are 0 there
+    pos = a > 1e-12
+    a_safe = jnp.where(pos, a, 1.0)
+    x = a * ph * lg
+    log_mu = (b[0] + b[3] * x + b[4] * jnp.exp(-x) + b[8] * jnp.exp(roughness * 1e6)
+              + b[1] * jnp.log(ph) + b[2] * jnp.log(a_safe) + b[5] * jnp.log(jnp.maximum(v_e, VE_MIN))
+              + b[6] * jnp.log(nu0) + b[7] * jnp.log(radius))
+    return jnp.where(pos, jnp.exp(log_mu), 0.0)
+
+
+class AbstractFrictionModel(eqx.Module):
+    """Friction coefficient magnitude mu >= 0 at the contact points. The direction is
+    `tanh(V_s / v_eps)` (smoothed sign of the sliding speed), so friction always opposes
+    sliding and the friction power is dissipative."""
+
+    v_eps: eqx.AbstractVar[float]
+
+    def coefficient(self, kin: Kinematics, eta0, roughness):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class NoFriction(AbstractFrictionModel):
+    """Friction-free contact (thesis 5.11.2)."""
+
+    v_eps: float = 0.01
+
+    def coefficient(self, kin, eta0, roughness):
+        return jnp.zeros_like(kin.v_s)
+
+
+class ConstantFriction(AbstractFrictionModel):
+    """Coulomb friction with constant coefficient `mu` (thesis 5.11.2 uses the mean of
+    the EHL value). `v_eps` (m/s) smooths the sign reversal at the pitch point."""
+
+    mu: float = 0.04
+    v_eps: float = 0.01
+
+    def coefficient(self, kin, eta0, roughness):
+        return jnp.full_like(kin.v_s, self.mu)
+
+
+class XuKahramanEHL(AbstractFrictionModel):
+    """EHL friction coefficient of Xu et al. (2007), see `xu_kahraman_mu`."""
+
+    v_eps: float = 0.01
+
+    def coefficient(self, kin, eta0, roughness):
+        return xu_kahraman_mu(kin.p_hertz, kin.srr, kin.v_e, eta0, kin.radius, roughness)
+
+
+def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_g, normal_force,
+                   l_sum, e_eff, eta0, roughness):
+    """Friction force and torques of one stage (PHYSICS.md 4; thesis Eq 5.42-5.51 corrected).
+
+    `w = F_n / L_sum` (normal load per unit length, total N over total L, fixing thesis
+    Eq 5.42), `F_f = sum_i w int mu sg dl`, `T_fp = sum_i w int mu sg rho_p dl`,
+    `T_fg = sum_i w int mu sg rho_g dl`, with `sg = tanh(V_s/v_eps)` (-1 on the approach
+    side, +1 on the recess side) and 2 Gauss points per segment (mu is smooth within a flank; the kink at the
+    pitch point is a segment boundary).
+
+    **Arguments:** `segments`: iterable of `contact.Segments` (approach and recess);
+    speeds (rad/s); `normal_force` F_n (N); `l_sum` (m); `e_eff` (Pa); `eta0` (Pa s);
+    `roughness` (m). **Returns:** `(F_f (N), T_fp (N m), T_fg (N m), power (W))`.
+    """
+    w = normal_force / jnp.maximum(l_sum, 1e-9)
+    length = jnp.concatenate([seg.length for seg in segments])
+    u = jnp.concatenate([seg.u for seg in segments])
+    weight = segments[0].weight
+    kin = contact_kinematics(u, geom, omega_p, omega_g, w, e_eff)
+    mu = model.coefficient(kin, eta0, roughness)
+    q = w * length[:, None] * weight[None, :]  # N per Gauss point
+    qm = q * mu * jnp.tanh(kin.v_s / model.v_eps)
+    ff = jnp.sum(qm)
+    tp = jnp.sum(qm * kin.rho_p)
+    tg = jnp.sum(qm * kin.rho_g)
+    pw = -jnp.sum(qm * kin.v_s)
+    return ff, tp, tg, pw

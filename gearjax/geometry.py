@@ -1,0 +1,137 @@
+"""Involute helical gear geometry of one stage (PHYSICS.md section 1; thesis 5.3, Table 5-1).
+
+All lengths in metres, angles in radians. Functions are pure JAX and differentiable with
+respect to every float parameter of the stage; tooth numbers are static integers.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._validation import check
+
+Scalar = Float[Array, ""]
+
+
+class StageGeometry(NamedTuple):
+    """Derived geometry of one stage. Lengths in m, angles in rad.
+
+    A, B are the tangent points of the line of action on the pinion / gear base
+    circles, C the start of active contact, P the pitch point, D the end of contact.
+    """
+
+    alpha_t: Scalar  # transverse pressure angle
+    alpha_wt: Scalar  # working transverse pressure angle (with profile shift)
+    beta_b: Scalar  # base helix angle
+    r_p: Scalar  # reference radius, pinion
+    r_g: Scalar  # reference radius, gear
+    r_bp: Scalar  # base radius, pinion
+    r_bg: Scalar  # base radius, gear
+    r_ap: Scalar  # tip radius, pinion
+    r_ag: Scalar  # tip radius, gear
+    r_fp: Scalar  # root radius, pinion
+    r_fg: Scalar  # root radius, gear
+    a_w: Scalar  # working centre distance
+    p_bt: Scalar  # transverse base pitch
+    L_AB: Scalar
+    L_AC: Scalar
+    L_AP: Scalar
+    L_CP: Scalar
+    L_PD: Scalar
+    L_CD: Scalar  # length of the active line of action
+    B: Scalar  # b tan(beta_b): transverse extent of one contact line
+    eps_a: Scalar  # transverse contact ratio
+    eps_b: Scalar  # overlap ratio
+    eps_g: Scalar  # total contact ratio
+
+
+def involute(a):
+    """inv(a) = tan(a) - a."""
+    return jnp.tan(a) - a
+
+
+def inverse_involute(value, guess, iterations: int = 12):
+    """Solve inv(a) = value by Newton's method from `guess` (fixed iteration count, differentiable)."""
+    a = guess
+    for _ in range(iterations):
+        # d inv / da = tan^2(a)
+        a = a - (involute(a) - value) / jnp.tan(a) ** 2
+    return a
+
+
+def stage_geometry(stage) -> StageGeometry:
+    """Compute the geometry of a `GearStage` (PHYSICS.md section 1).
+
+    `alpha_t = atan(tan(alpha_n)/cos(beta))`, `r = z m_n/(2 cos beta)`, `r_b = r cos(alpha_t)`,
+    `beta_b = asin(sin(beta) cos(alpha_n))`, working pressure angle from the involute
+    function with profile shift, `L_CD = sqrt(r_ap^2 - r_bp^2) + sqrt(r_ag^2 - r_bg^2) - a_w sin(alpha_wt)`
+    (corrects thesis Eq 5.29, which is only right without profile shift),
+    `eps_a = L_CD/p_bt`, `eps_b = b sin(beta)/(pi m_n)`.
+    """
+    zp, zg = stage.z_p, stage.z_g
+    mn, an, beta, b = stage.m_n, stage.alpha_n, stage.beta, stage.b
+    alpha_t = jnp.arctan(jnp.tan(an) / jnp.cos(beta))
+    r_p = zp * mn / (2.0 * jnp.cos(beta))
+    r_g = zg * mn / (2.0 * jnp.cos(beta))
+    r_bp = r_p * jnp.cos(alpha_t)
+    r_bg = r_g * jnp.cos(alpha_t)
+    beta_b = jnp.arcsin(jnp.sin(beta) * jnp.cos(an))
+    p_bt = 2.0 * jnp.pi * r_bp / zp
+    inv_wt = involute(alpha_t) + 2.0 * (stage.x_p + stage.x_g) * jnp.tan(an) / (zp + zg)
+    alpha_wt = inverse_involute(inv_wt, alpha_t)
+    a_w = (r_bp + r_bg) / jnp.cos(alpha_wt)
+    r_ap = r_p + (stage.h_a + stage.x_p) * mn if stage.r_a_p is None else stage.r_a_p
+    r_ag = r_g + (stage.h_a + stage.x_g) * mn if stage.r_a_g is None else stage.r_a_g
+    r_fp = r_p - (1.25 - stage.x_p) * mn
+    r_fg = r_g - (1.25 - stage.x_g) * mn
+    sp = jnp.sqrt(jnp.maximum(r_ap**2 - r_bp**2, 0.0))
+    sg = jnp.sqrt(jnp.maximum(r_ag**2 - r_bg**2, 0.0))
+    L_AB = (r_bp + r_bg) * jnp.tan(alpha_wt)
+    L_CD = sp + sg - L_AB  # = sp + sg - a_w sin(alpha_wt)
+    L_AC = L_AB - sg
+    L_AP = r_bp * jnp.tan(alpha_wt)
+    L_CP = L_AP - L_AC
+    L_PD = L_CD - L_CP
+    B = b * jnp.tan(beta_b)
+    eps_a = L_CD / p_bt
+    eps_b = B / p_bt
+    return StageGeometry(
+        alpha_t=alpha_t, alpha_wt=alpha_wt, beta_b=beta_b, r_p=r_p, r_g=r_g, r_bp=r_bp,
+        r_bg=r_bg, r_ap=r_ap, r_ag=r_ag, r_fp=r_fp, r_fg=r_fg, a_w=a_w, p_bt=p_bt,
+        L_AB=L_AB, L_AC=L_AC, L_AP=L_AP, L_CP=L_CP, L_PD=L_PD, L_CD=L_CD, B=B,
+        eps_a=eps_a, eps_b=eps_b, eps_g=eps_a + eps_b,
+    )
+
+
+def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carrier=None):
+    """Reject impossible geometry (PHYSICS.md section 1).
+
+    Eagerly raises `ValueError`; under `jit` attaches `eqx.error_if` to `carrier`
+    (returned; use it). Checks: tip radius above base radius, no interference
+    (`L_AC > 0`), transverse contact ratio >= 1, enough pairs tracked
+    (`n_pairs * p_bt >= L_CD + B`), finite values.
+    """
+    mm = 1e3
+    def fmt(x):
+        try:
+            return f"{float(x):.6g}"
+        except Exception:  # traced
+            return "<traced>"
+    checks = [
+        (~jnp.isfinite(jnp.stack([geom.L_CD, geom.L_AC, geom.eps_a, geom.p_bt])).all(),
+         f"{name}: geometry is not finite (L_CD = {fmt(geom.L_CD * mm)} mm, eps_alpha = {fmt(geom.eps_a)}); check module, helix angle, face width and profile shift for NaN/inf"),
+        ((geom.r_ap <= geom.r_bp) | (geom.r_ag <= geom.r_bg),
+         f"{name}: tip radius must exceed the base radius (pinion r_a = {fmt(geom.r_ap * mm)} mm vs r_b = {fmt(geom.r_bp * mm)} mm, gear r_a = {fmt(geom.r_ag * mm)} mm vs r_b = {fmt(geom.r_bg * mm)} mm)"),
+        (geom.L_AC <= 0.0,
+         f"{name}: interference, L_AC = {fmt(geom.L_AC * mm)} mm <= 0: contact would start inside the pinion base circle; give the pinion a positive profile shift (x_p > 0, e.g. V-zero x_p = -x_g) or reduce the gear tip radius"),
+        (geom.eps_a < 1.0,
+         f"{name}: transverse contact ratio eps_alpha = {fmt(geom.eps_a)} < 1: the teeth lose contact; increase the addendum coefficient or the number of teeth"),
+        (n_pairs * geom.p_bt < geom.L_CD + geom.B - 1e-12,
+         f"{name}: n_pairs = {n_pairs} tracked pairs is fewer than the total contact ratio eps_gamma = {fmt(geom.eps_g)}; use n_pairs >= ceil(eps_gamma)"),
+    ]
+    for bad, msg in checks:
+        carrier = check(bad, msg, carrier)
+    return carrier

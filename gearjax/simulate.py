@@ -1,0 +1,208 @@
+"""Time simulation of the gearbox with diffrax: one jitted entry point, `simulate`."""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _validation as V
+from .dynamics import N_DOF, N_STATE, build_model, generalized_forces, static_equilibrium, vector_field
+from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
+
+
+class RK4(diffrax.AbstractERK):
+    """Classical 4th-order Runge-Kutta (fixed step; the embedded error estimate is the
+    difference to a 3rd-order Kutta 3/8... not provided: use with `ConstantStepSize`)."""
+
+    tableau: ClassVar[diffrax.ButcherTableau] = diffrax.ButcherTableau(
+        c=np.array([0.5, 0.5, 1.0]),
+        b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
+        b_error=np.zeros(4),
+        a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
+    )
+    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
+
+    def order(self, terms):
+        return 4
+
+
+SOLVERS = {"rk4": RK4, "tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8,
+           "kvaerno5": diffrax.Kvaerno5}
+STATUS = {0: "ok", 1: "diverged", 2: "max_steps"}
+
+
+class SimulationError(RuntimeError):
+    """A simulation failed (diverged or ran out of steps); the message says what to change."""
+
+
+class Response(eqx.Module):
+    """Result of `simulate`: sampled after the settling time.
+
+    `t` (s, absolute time from the start, including the discarded settling time),
+    `q` (N, 18) DOFs (rotations relative to the nominal rotation, rad; translations, m),
+    `v` (N, 18) their rates, `acceleration` (N, 12) accelerations of the translational
+    DOFs (m/s^2), `shaft_angle` (N, 6) absolute angles of the rotating bodies (rad),
+    `sensor` (N,) the sensor signal (m/s^2 times the sensor gain), `fs` sample rate (Hz),
+    `mesh_frequency` (2,) and `shaft_frequency` (3,) nominal frequencies (Hz: input,
+    intermediate, output shaft), `status` 0 ok / 1 diverged / 2 max_steps.
+    """
+
+    t: jnp.ndarray
+    q: jnp.ndarray
+    v: jnp.ndarray
+    acceleration: jnp.ndarray
+    shaft_angle: jnp.ndarray
+    sensor: jnp.ndarray
+    mesh_frequency: jnp.ndarray
+    shaft_frequency: jnp.ndarray
+    status: jnp.ndarray
+    fs: float = eqx.field(static=True)
+    dof_names: tuple = eqx.field(static=True, default=DOF_NAMES)
+    translation_names: tuple = eqx.field(static=True, default=TRANSLATION_NAMES)
+
+    def dof(self, name: str):
+        """Time series of the DOF `name` (see `dof_names`)."""
+        if name not in self.dof_names:
+            raise ValueError(f"unknown DOF {name!r}; known: {self.dof_names}")
+        return self.q[:, self.dof_names.index(name)]
+
+
+def frequencies(gearbox: Gearbox, speed):
+    """Nominal mesh frequencies (2,) and shaft frequencies (3,) in Hz at input speed (rad/s).
+
+    `f_m1 = z_1 f_r1`, `f_r2 = f_r1 z_1/z_2`, `f_m2 = z_3 f_r2`, `f_r3 = f_r2 z_3/z_4`."""
+    s1, s2 = gearbox.stages
+    fr1 = speed / (2 * math.pi)
+    fr2 = fr1 * s1.z_p / s1.z_g
+    fr3 = fr2 * s2.z_p / s2.z_g
+    return jnp.stack([s1.z_p * fr1, s2.z_p * fr2]), jnp.stack([fr1, fr2, fr3])
+
+
+def _check_options(duration, settle, dt, fs, solver, max_steps):
+    V.positive("duration", duration, "s")
+    V.in_range("settle", settle, 0.0, 1e4, "s")
+    V.positive("dt", dt, "s")
+    if dt > 1e-3:
+        raise ValueError(f"dt = {dt} s is far too large for mesh dynamics (modes up to ~20 kHz); use dt <= 1e-5 s (default 5e-6 s)")
+    V.positive("fs", fs, "Hz")
+    if fs * dt > 1.0 + 1e-9:
+        raise ValueError(f"fs = {fs} Hz samples faster than the step dt = {dt} s; use fs <= 1/dt = {1 / dt:.6g} Hz")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver = {solver!r} is not known; choose one of {sorted(SOLVERS)}")
+
+
+def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, settle: float = 0.2,
+             dt: float = 5e-6, fs: float | None = None, solver: str = "rk4", adaptive: bool = False,
+             rtol: float = 1e-6, atol: float = 1e-9, max_steps: int | None = None,
+             friction=None, throw: bool = True, progress: bool = False) -> Response:
+    """Simulate the gearbox at an operating point and return a `Response`.
+
+    Starts at the steady speed from the static equilibrium under the mean load (mean
+    mesh stiffness), integrates `settle + duration` seconds and samples the last
+    `duration` seconds at `fs` (Hz, default `1/(4 dt)`, i.e. 50 kHz at dt = 5 us).
+
+    **Arguments:** `gearbox`, `op`; keyword-only: `duration`, `settle` (s); `dt` step
+    (s; the initial step when `adaptive`); `solver` one of `rk4` (default), `tsit5`,
+    `dopri5`, `dopri8`, `kvaerno5`; `adaptive` uses a PID step-size controller with
+    `rtol`, `atol`; `max_steps` (default: enough fixed steps plus 10 %); `friction`
+    overrides `gearbox.friction`; `throw`: raise `SimulationError` on divergence or
+    max_steps (under `jit`/`vmap` through `eqx.error_if`), otherwise report it in
+    `Response.status`.
+
+    Durations, `dt`, `fs` and `solver` fix array shapes and are static: changing them
+    recompiles. Everything in `gearbox` and `op` that is a float can be traced
+    (differentiated, vmapped) without recompiling.
+    """
+    fs = 1.0 / (4.0 * dt) if fs is None else fs
+    _check_options(duration, settle, dt, fs, solver, max_steps)
+    if adaptive and solver == "rk4":
+        raise ValueError("solver = 'rk4' has no error estimate; for adaptive stepping choose 'tsit5', 'dopri5', 'dopri8' or 'kvaerno5'")
+    if V.is_concrete(op.speed, op.load_torque, op.oil_temperature):
+        V.positive("op.speed", op.speed, "rad/s")
+        V.in_range("op.load_torque", op.load_torque, 0.0, 1e6, "N m")
+        V.in_range("op.oil_temperature", op.oil_temperature, 243.15, 423.15, "K")
+    if friction is not None:
+        gearbox = eqx.tree_at(lambda g: g.friction, gearbox, friction)
+    n_out = int(round(duration * fs))
+    n_steps = int(math.ceil((settle + duration) / dt))
+    if max_steps is None:
+        max_steps = int(n_steps * 1.1) + 16 if not adaptive else 20 * n_steps + 16
+    resp = _simulate(gearbox, op, n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
+                     solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
+                     progress=_progress_meter(progress))
+    if throw:
+        if V.is_concrete(resp.status):
+            code = int(resp.status)
+            if code == 1:
+                raise SimulationError(
+                    f"simulation diverged (non-finite or unphysically large state) with solver={solver!r}, dt={dt:g} s: "
+                    "reduce dt (5e-6 s is safe for the thesis gearbox; stability needs dt < 2.8/omega_max), "
+                    "or check stiffness and mass values")
+            if code == 2:
+                raise SimulationError(
+                    f"simulation hit max_steps={max_steps} before t={settle + duration:g} s: raise max_steps, "
+                    "loosen rtol/atol, or use a fixed step (adaptive=False)")
+        else:
+            resp = eqx.tree_at(lambda r: r.sensor, resp, eqx.error_if(
+                resp.sensor, resp.status != 0,
+                "simulation failed (diverged or max_steps): reduce dt or raise max_steps"))
+    return resp
+
+
+def _progress_meter(progress: bool):
+    if not progress:
+        return diffrax.NoProgressMeter()
+    try:
+        import tqdm  # noqa: F401
+
+        return diffrax.TqdmProgressMeter(refresh_steps=2000)
+    except ImportError:
+        return diffrax.NoProgressMeter()
+
+
+@eqx.filter_jit
+def _simulate(gearbox, op, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress):
+    model = build_model(gearbox, op)
+    q0 = static_equilibrium(model)
+    y0 = jnp.concatenate([q0, jnp.zeros(N_DOF + 1)])
+    ts = settle + jnp.arange(n_out) / fs
+    t1 = settle + n_out / fs
+    term = diffrax.ODETerm(vector_field)
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmax=1e-4) if adaptive else diffrax.ConstantStepSize()
+    sol = diffrax.diffeqsolve(
+        term, SOLVERS[solver](), t0=0.0, t1=t1, dt0=dt, y0=y0, args=model,
+        saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller, max_steps=max_steps,
+        throw=False, progress_meter=progress,
+    )
+    ys = sol.ys
+    max_steps_hit = sol.result == diffrax.RESULTS.max_steps_reached
+    q, v = ys[:, :N_DOF], ys[:, N_DOF:2 * N_DOF]
+    # a finite but runaway state is also divergence: translations beyond 1 mm or
+    # rotations beyond 10 rad from the nominal rotation are not gear vibration
+    bad = (~jnp.all(jnp.isfinite(ys))) | (jnp.max(jnp.abs(q[:, 6:])) > 1e-3) | (jnp.max(jnp.abs(q[:, :6])) > 10.0)
+    bad = bad | ((sol.result != diffrax.RESULTS.successful) & ~max_steps_hit)
+    status = jnp.where(bad, 1, jnp.where(max_steps_hit, 2, 0))
+    # Replace a failed trajectory by zeros so no NaN leaks out; `status` says it failed.
+    ok = status == 0
+    q = jnp.where(ok, q, 0.0)
+    v = jnp.where(ok, v, 0.0)
+    ys_safe = jnp.where(ok, ys, 0.0)
+
+    def acc_at(t, y):
+        return generalized_forces(model, t, y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF])[6:] / model.mass[6:]
+
+    acc = jax.vmap(acc_at)(ts, ys_safe)
+    sensor = gearbox.sensor.gain * acc @ gearbox.sensor.weights
+    angle = model.omega_nom[None, :] * ts[:, None] + q[:, :6]
+    f_mesh, f_shaft = frequencies(gearbox, op.speed)
+    return Response(t=ts, q=q, v=v, acceleration=acc, shaft_angle=angle, sensor=sensor,
+                    mesh_frequency=f_mesh, shaft_frequency=f_shaft, status=status, fs=fs)
+
+
+__all__ = ["simulate", "Response", "SimulationError", "RK4", "SOLVERS", "frequencies", "N_STATE"]
