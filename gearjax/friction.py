@@ -173,7 +173,9 @@ def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_
     speeds (rad/s); `normal_force` F_n (N); `l_sum` (m); `e_eff` (Pa); `eta0` (Pa s);
     `roughness` (m). **Returns:** `(F_f (N), T_fp (N m), T_fg (N m), power (W))`.
     """
-    w = normal_force / jnp.maximum(l_sum, 1e-9)
+    # The thesis model has no backlash or contact loss in the stiffness force; a tensile
+    # mesh force (F_n < 0) carries no friction, so friction always dissipates.
+    w = jnp.maximum(normal_force, 0.0) / jnp.maximum(l_sum, 1e-9)
     length = jnp.concatenate([seg.length for seg in segments])
     u = jnp.concatenate([seg.u for seg in segments])
     weight = segments[0].weight

@@ -100,7 +100,7 @@ def _check_options(duration, settle, dt, fs, solver, max_steps):
 def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, settle: float = 0.2,
              dt: float = 5e-6, fs: float | None = None, solver: str = "rk4", adaptive: bool = False,
              rtol: float = 1e-6, atol: float = 1e-9, max_steps: int | None = None,
-             friction=None, throw: bool = True, progress: bool = False) -> Response:
+             friction=None, y0_offset=None, throw: bool = True, progress: bool = False) -> Response:
     """Simulate the gearbox at an operating point and return a `Response`.
 
     Starts at the steady speed from the static equilibrium under the mean load (mean
@@ -111,7 +111,8 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     (s; the initial step when `adaptive`); `solver` one of `rk4` (default), `tsit5`,
     `dopri5`, `dopri8`, `kvaerno5`; `adaptive` uses a PID step-size controller with
     `rtol`, `atol`; `max_steps` (default: enough fixed steps plus 10 %); `friction`
-    overrides `gearbox.friction`; `throw`: raise `SimulationError` on divergence or
+    overrides `gearbox.friction`; `y0_offset` (37,) is added to the initial state
+    (q, v, integral of the speed error), e.g. an impulse as an initial velocity; `throw`: raise `SimulationError` on divergence or
     max_steps (under `jit`/`vmap` through `eqx.error_if`), otherwise report it in
     `Response.status`.
 
@@ -133,7 +134,11 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     n_steps = int(math.ceil((settle + duration) / dt))
     if max_steps is None:
         max_steps = int(n_steps * 1.1) + 16 if not adaptive else 20 * n_steps + 16
-    resp = _simulate(gearbox, op, n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
+    if y0_offset is None:
+        y0_offset = jnp.zeros(N_STATE)
+    elif V.is_concrete(y0_offset) and np.shape(y0_offset) != (N_STATE,):
+        raise ValueError(f"y0_offset has shape {np.shape(y0_offset)}; it needs shape ({N_STATE},): q (18), v (18), speed-error integral (1)")
+    resp = _simulate(gearbox, op, jnp.asarray(y0_offset, dtype=float), n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
                      solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
                      progress=_progress_meter(progress))
     if throw:
@@ -167,10 +172,10 @@ def _progress_meter(progress: bool):
 
 
 @eqx.filter_jit
-def _simulate(gearbox, op, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress):
+def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress):
     model = build_model(gearbox, op)
     q0 = static_equilibrium(model)
-    y0 = jnp.concatenate([q0, jnp.zeros(N_DOF + 1)])
+    y0 = jnp.concatenate([q0, jnp.zeros(N_DOF + 1)]) + y0_offset
     ts = settle + jnp.arange(n_out) / fs
     t1 = settle + n_out / fs
     term = diffrax.ODETerm(vector_field)

@@ -93,7 +93,7 @@ def _sainsot(name, h, theta):
     return A / theta**2 + B * h**2 + C * h / theta + D / theta + E * h + F
 
 
-def tooth_compliance(rho, r_b, z, x, alpha_n, alpha_t, r_f, r_int, E, nu):
+def tooth_compliance(rho, r_b, z, x, alpha_n, alpha_t, r_f, r_int, E, nu, cut_at_root: bool = True):
     """Compliance per unit face width (m^2/N... i.e. 1/(N/m^2)) of one tooth loaded at
     the involute point with radius of curvature `rho` (m): axial + bending + shear
     (Tian / Wu et al. integrals over `a` from `-alpha_1` to the root limit) + fillet
@@ -102,11 +102,12 @@ def tooth_compliance(rho, r_b, z, x, alpha_n, alpha_t, r_f, r_int, E, nu):
     The tooth half angle on the base circle is `alpha_2 = pi/(2z) + 2 x tan(alpha_n)/z +
     inv(alpha_t)` (PHYSICS.md writes it without the profile-shift term, i.e. x = 0).
     When the root circle lies above the base circle the upper limit is cut at
-    `alpha_r = alpha_2 - tan(acos(r_b/r_f))` (PHYSICS.md 3).
+    `alpha_r = alpha_2 - tan(acos(r_b/r_f))` (PHYSICS.md 3) unless `cut_at_root=False`
+    (then the involute is integrated down to the base circle, a longer, softer tooth).
     """
     alpha_2 = np.pi / (2 * z) + 2 * x * jnp.tan(alpha_n) / z + involute(alpha_t)
     alpha_1 = rho / r_b - alpha_2  # tan(alpha_c) = rho / r_b
-    upper = jnp.where(r_f > r_b, alpha_2 - jnp.tan(jnp.arccos(jnp.minimum(r_b / r_f, 1.0))), alpha_2)
+    upper = jnp.where(cut_at_root & (r_f > r_b), alpha_2 - jnp.tan(jnp.arccos(jnp.minimum(r_b / r_f, 1.0))), alpha_2)
     a = 0.5 * (upper - (-alpha_1)) * _GL_X + 0.5 * (upper + (-alpha_1))
     wq = 0.5 * (upper + alpha_1) * _GL_W
     D = jnp.sin(a) + (alpha_2 - a) * jnp.cos(a)
@@ -126,7 +127,7 @@ def tooth_compliance(rho, r_b, z, x, alpha_n, alpha_t, r_f, r_int, E, nu):
     return ka + kb + ks + kf
 
 
-def potential_energy_stiffness(stage, u, bore_radius_p, bore_radius_g):
+def potential_energy_stiffness(stage, u, bore_radius_p, bore_radius_g, cut_at_root: bool = True):
     """Single-pair stiffness per unit face width (N/m^2) with the load at transverse
     position `u` (m from C): `1/k = 1/k_h + sum_(pinion, gear) (1/k_a + 1/k_b + 1/k_s + 1/k_f)`,
     Hertz `1/k_h = 4 (1 - nu^2)/(pi E)` (thesis Eq 5.14 prints it inverted)."""
@@ -134,13 +135,14 @@ def potential_energy_stiffness(stage, u, bore_radius_p, bore_radius_g):
     E, nu = stage.young_modulus, stage.poisson_ratio
     rho_p = g.L_AC + u
     rho_g = g.L_AB - g.L_AC - u
-    cp = tooth_compliance(rho_p, g.r_bp, stage.z_p, stage.x_p, stage.alpha_n, g.alpha_t, g.r_fp, bore_radius_p, E, nu)
-    cg = tooth_compliance(rho_g, g.r_bg, stage.z_g, stage.x_g, stage.alpha_n, g.alpha_t, g.r_fg, bore_radius_g, E, nu)
+    cp = tooth_compliance(rho_p, g.r_bp, stage.z_p, stage.x_p, stage.alpha_n, g.alpha_t, g.r_fp, bore_radius_p, E, nu, cut_at_root)
+    cg = tooth_compliance(rho_g, g.r_bg, stage.z_g, stage.x_g, stage.alpha_n, g.alpha_t, g.r_fg, bore_radius_g, E, nu, cut_at_root)
     ch = 4 * (1 - nu**2) / (np.pi * E)
     return 1.0 / (ch + cp + cg)
 
 
-def potential_energy_stiffness_density(stage, bore_radius_p, bore_radius_g, n_points: int = 41):
+def potential_energy_stiffness_density(stage, bore_radius_p=None, bore_radius_g=None, n_points: int = 41,
+                                       cut_at_root: bool = True):
     """Stiffness density k_l (N/m^2 per unit contact-line length) from the
     potential-energy method: the single-pair stiffness per unit face width averaged over
     the active path, times cos(beta_b) (a contact line of length dl covers face width
@@ -150,6 +152,8 @@ def potential_energy_stiffness_density(stage, bore_radius_p, bore_radius_g, n_po
     `n_points` positions along the path (N/m^2).
     """
     g = stage_geometry(stage)
+    rp = stage.bore_radius_p if bore_radius_p is None else bore_radius_p
+    rg = stage.bore_radius_g if bore_radius_g is None else bore_radius_g
     u = jnp.linspace(0.0, g.L_CD, n_points)
-    k = eqx.filter_vmap(lambda uu: potential_energy_stiffness(stage, uu, bore_radius_p, bore_radius_g))(u)
+    k = eqx.filter_vmap(lambda uu: potential_energy_stiffness(stage, uu, rp, rg, cut_at_root))(u)
     return jnp.mean(k) * jnp.cos(g.beta_b), k
