@@ -192,7 +192,8 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     # rotations beyond 10 rad from the nominal rotation are not gear vibration
     bad = (~jnp.all(jnp.isfinite(ys))) | (jnp.max(jnp.abs(q[:, 6:])) > 1e-3) | (jnp.max(jnp.abs(q[:, :6])) > 10.0)
     bad = bad | ((sol.result != diffrax.RESULTS.successful) & ~max_steps_hit)
-    status = jnp.where(bad, 1, jnp.where(max_steps_hit, 2, 0))
+    # after max_steps diffrax fills the unreached saves with inf: report max_steps first
+    status = jnp.where(max_steps_hit, 2, jnp.where(bad, 1, 0))
     # Replace a failed trajectory by zeros so no NaN leaks out; `status` says it failed.
     ok = status == 0
     q = jnp.where(ok, q, 0.0)

@@ -1,0 +1,174 @@
+"""Equations of motion and simulation: energy balance, scipy reference, JAX transformations."""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import gearjax as gj
+from gearjax.dynamics import N_STATE, build_model, static_equilibrium, total_energy, vector_field
+from gearjax.simulate import RK4
+
+
+def conservative(gb):
+    """No friction, no damping, constant stiffness, no motor feedback."""
+    gb = eqx.tree_at(lambda g: g.friction, gb, gj.NoFriction())
+    gb = eqx.tree_at(lambda g: g.mesh_stiffness, gb, gj.MeanStiffness())
+    gb = eqx.tree_at(lambda g: (g.stages[0].damping_ratio, g.stages[1].damping_ratio), gb, (0.0, 0.0))
+    gb = eqx.tree_at(lambda g: [b.damping for b in g.bearings], gb, [jnp.zeros(3)] * 4)
+    gb = eqx.tree_at(lambda g: [s.damping for s in g.shafts], gb, [0.0] * 3)
+    return eqx.tree_at(lambda g: g.motor.bandwidth, gb, 0.0)
+
+
+def perturbed_state(model, scale=1.0):
+    rng = np.random.default_rng(3)
+    y0 = np.zeros(N_STATE)
+    y0[:18] = np.asarray(static_equilibrium(model))
+    y0[18:24] += scale * rng.normal(0, 0.05, 6)  # rad/s
+    y0[24:36] += scale * rng.normal(0, 2e-3, 12)  # m/s
+    return jnp.asarray(y0)
+
+
+def test_energy_conserved_without_friction_and_damping(thesis):
+    gb, op = thesis
+    op0 = gj.OperatingPoint(speed=op.speed, load_torque=0.0, oil_temperature=op.oil_temperature)
+    m = build_model(conservative(gb), op0)
+    y0 = perturbed_state(m)
+    ts = jnp.linspace(0, 0.02, 201)
+    sol = diffrax.diffeqsolve(diffrax.ODETerm(vector_field), RK4(), 0.0, 0.02, 1e-6, y0, args=m,
+                              saveat=diffrax.SaveAt(ts=ts), max_steps=30000)
+    E = jax.vmap(lambda t, y: total_energy(m, t, y))(ts, sol.ys)
+    E_nominal = 0.5 * float(jnp.sum(m.mass[:6] * m.omega_nom**2))
+    E_vib = float(E[0]) - E_nominal
+    assert E_vib > 1e-4  # the perturbation carries energy
+    # stated tolerance: energy drift below 1e-6 of the vibrational energy over 0.02 s
+    assert float(jnp.max(jnp.abs(E - E[0]))) < 1e-6 * E_vib
+
+
+def test_friction_and_damping_dissipate(thesis):
+    gb, op = thesis
+    op0 = gj.OperatingPoint(speed=op.speed, load_torque=0.0, oil_temperature=op.oil_temperature)
+    base = conservative(gb)
+    damped = eqx.tree_at(lambda g: (g.stages[0].damping_ratio, g.stages[1].damping_ratio), base, (0.05, 0.05))
+    m = build_model(damped, op0)
+    y0 = perturbed_state(m)
+    ts = jnp.linspace(0, 0.01, 11)
+    sol = diffrax.diffeqsolve(diffrax.ODETerm(vector_field), RK4(), 0.0, 0.01, 1e-6, y0, args=m,
+                              saveat=diffrax.SaveAt(ts=ts), max_steps=20000)
+    E = jax.vmap(lambda t, y: total_energy(m, t, y))(ts, sol.ys)
+    assert bool(jnp.all(jnp.diff(E) < 0))
+
+
+def test_linear_case_matches_scipy_dop853(thesis):
+    gb, op = thesis
+    lin = eqx.tree_at(lambda g: g.friction, gb, gj.NoFriction())
+    lin = eqx.tree_at(lambda g: g.mesh_stiffness, lin, gj.MeanStiffness())
+    m = build_model(lin, op)
+    y0 = perturbed_state(m, scale=0.3)
+    offset = y0 - jnp.concatenate([static_equilibrium(m), jnp.zeros(19)])
+    resp = gj.simulate(lin, op, duration=0.01, settle=0.0, dt=2.5e-6, fs=100e3, y0_offset=offset)
+    # scipy integrates the same (linear, constant-coefficient) equations y' = A y + c
+    A = np.asarray(jax.jacfwd(lambda y: vector_field(0.0, y, m))(jnp.zeros(N_STATE)))
+    c = np.asarray(vector_field(0.0, jnp.zeros(N_STATE), m))
+    ref = solve_ivp(lambda t, y: A @ y + c, (0.0, 0.01), np.asarray(y0), method="DOP853",
+                    t_eval=np.asarray(resp.t), rtol=1e-12, atol=1e-16)
+    q_ref = ref.y[:18].T
+    q = np.asarray(resp.q)
+    # translations (m): deviation from equilibrium ~1e-7 m; agreement to 1e-4 of it
+    dev = np.abs(q_ref[:, 6:] - np.asarray(static_equilibrium(m))[6:]).max()
+    assert np.abs(q[:, 6:] - q_ref[:, 6:]).max() < 1e-4 * dev
+    np.testing.assert_allclose(q[:, :6], q_ref[:, :6], atol=1e-4 * np.abs(q_ref[:, :6] - q_ref[0, :6]).max())
+
+
+def test_linear_matrices_match_hand_assembly(thesis):
+    """The stiffness matrix seen by the solver equals an independent numpy assembly."""
+    gb, op = thesis
+    lin = eqx.tree_at(lambda g: g.mesh_stiffness, eqx.tree_at(lambda g: g.friction, gb, gj.NoFriction()), gj.MeanStiffness())
+    m = build_model(lin, op)
+    A = np.asarray(jax.jacfwd(lambda y: vector_field(0.0, y, m))(jnp.zeros(N_STATE)))
+    K_solver = -A[18:36, :18] * np.asarray(m.mass)[:, None]
+    K = np.zeros((18, 18))
+    for k, (a, b) in enumerate(((0, 1), (2, 3), (4, 5))):
+        ks = float(gb.shafts[k].stiffness)
+        K[np.ix_([a, b], [a, b])] += ks * np.array([[1, -1], [-1, 1]])
+    for i, br in enumerate(gb.bearings):
+        for ax in range(3):
+            K[6 + 3 * i + ax, 6 + 3 * i + ax] += float(br.stiffness[ax])
+    for j, s in enumerate(gb.stages):
+        g = s.geometry()
+        vec = np.zeros(18)
+        ip, ig = (1, 2) if j == 0 else (3, 4)
+        bp, bg = 2 * j, 2 * j + 1
+        t = s.hand * np.tan(float(g.beta_b))
+        vec[ip], vec[ig] = float(g.r_bp), -float(g.r_bg)
+        vec[6 + 3 * bp + 1], vec[6 + 3 * bg + 1] = 1.0, -1.0
+        vec[6 + 3 * bp + 2], vec[6 + 3 * bg + 2] = t, -t
+        k_mesh = float(s.stiffness_density) * float(g.eps_a * s.b / jnp.cos(g.beta_b))
+        K += k_mesh * np.outer(vec, vec)
+    np.testing.assert_allclose(K_solver, K, rtol=1e-12, atol=1e-6)
+
+
+def test_simulate_steady_speed_and_finite(thesis):
+    gb, op = thesis
+    r = gj.simulate(gb, op, duration=0.05, settle=0.02)
+    assert int(r.status) == 0
+    assert np.all(np.isfinite(np.asarray(r.sensor)))
+    # the PI controller holds the input speed: speed fluctuation << 1 %
+    assert float(jnp.max(jnp.abs(r.v[:, 0]))) < 0.01 * float(op.speed)
+    # mean mesh force carries the load: r_bp1 F ~ T_in
+    assert float(r.shaft_angle[-1, 0]) == pytest.approx(float(op.speed * r.t[-1] + r.q[-1, 0]))
+    assert r.dof("y_p1").shape == r.t.shape
+
+
+def test_simulate_divergence_raises(thesis):
+    gb, op = thesis
+    with pytest.raises(gj.SimulationError, match="diverged.*reduce dt"):
+        gj.simulate(gb, op, duration=0.01, settle=0.0, dt=2e-4, fs=5e3)
+
+
+def test_simulate_max_steps_raises(thesis):
+    gb, op = thesis
+    with pytest.raises(gj.SimulationError, match="max_steps=50 before"):
+        gj.simulate(gb, op, duration=0.01, settle=0.0, dt=2e-5, fs=5e3, max_steps=50)
+
+
+def test_simulate_failure_without_throw_reports_status_no_nan(thesis):
+    gb, op = thesis
+    r = gj.simulate(gb, op, duration=0.01, settle=0.0, dt=2e-4, fs=5e3, throw=False)
+    assert int(r.status) == 1
+    assert np.all(np.isfinite(np.asarray(r.sensor)))
+
+
+def test_simulate_failure_raises_under_jit(thesis):
+    gb, op = thesis
+
+    @eqx.filter_jit
+    def run(gb):
+        return gj.simulate(gb, op, duration=0.01, settle=0.0, dt=2e-4, fs=5e3).sensor
+
+    with pytest.raises(Exception, match="simulation failed"):
+        jax.block_until_ready(run(gb))
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(dt=2e-3), "dt = 0.002 s is far too large"), (dict(dt=-1e-6), "dt = -1e-06"),
+    (dict(fs=1e6), "fs = 1000000.0 Hz samples faster"), (dict(solver="euler"), "solver = 'euler' is not known"),
+    (dict(duration=0.0), "duration = 0.0"), (dict(adaptive=True), "no error estimate"),
+    (dict(y0_offset=np.zeros(5)), "y0_offset has shape"),
+])
+def test_simulate_option_errors(thesis, kwargs, match):
+    gb, op = thesis
+    with pytest.raises(ValueError, match=match):
+        gj.simulate(gb, op, **({"duration": 0.01} | kwargs))
+
+
+def test_operating_point_errors():
+    with pytest.raises(ValueError, match="speed_rpm = -5"):
+        gj.OperatingPoint.from_human(-5, 100, 60)
+    with pytest.raises(ValueError, match="oil_temp_c = 400"):
+        gj.OperatingPoint.from_human(1000, 100, 400)
+    with pytest.raises(ValueError, match="load_nm = nan"):
+        gj.OperatingPoint.from_human(1000, float("nan"), 60)

@@ -1,0 +1,81 @@
+"""JAX transformations of the simulator: grad vs finite differences, jit vs eager, vmap vs loop."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gearjax as gj
+from gearjax.dynamics import build_model, static_equilibrium, vector_field
+
+SHORT = dict(duration=0.01, settle=0.002, dt=5e-6)
+
+
+def with_params(gb, theta):
+    """theta = [mesh damping ratio of stage 1, k_l of stage 1 / 1e10 N/m^2, wear depth of stage 1 / 1e-4 m]."""
+    return eqx.tree_at(
+        lambda g: (g.stages[0].damping_ratio, g.stages[0].stiffness_density, g.stages[0].wear_depth),
+        gb, (theta[0], theta[1] * 1e10, theta[2] * 1e-4))
+
+
+@pytest.fixture(scope="module")
+def harmonic_loss(thesis):
+    gb, op = thesis
+
+    @jax.jit
+    def loss(theta):
+        r = gj.simulate(with_params(gb, theta), op, **SHORT)
+        harm, side = gj.mesh_lines(r)
+        return harm[0, 1]  # 2nd stage-1 mesh harmonic (m/s^2)
+
+    return loss
+
+
+@pytest.mark.slow
+def test_grad_matches_central_differences(harmonic_loss):
+    theta = jnp.array([0.05, 1.09, 1.36])  # xi, k_l (1e10 N/m^2), wear 136 um = 2 % of L_CD
+    g = jax.grad(harmonic_loss)(theta)
+    assert np.all(np.isfinite(np.asarray(g)))
+    for i, h in enumerate([1e-4, 1e-4, 1e-3]):
+        e = jnp.zeros(3).at[i].set(h)
+        fd = (harmonic_loss(theta + e) - harmonic_loss(theta - e)) / (2 * h)
+        assert float(g[i]) == pytest.approx(float(fd), rel=2e-3, abs=1e-6 * abs(float(harmonic_loss(theta)))), i
+
+
+def test_vector_field_jit_equals_eager(thesis):
+    gb, op = thesis
+    m = build_model(gb, op)
+    y = jnp.concatenate([static_equilibrium(m), jnp.zeros(19)]).at[20].set(0.3)
+    f_jit = jax.jit(vector_field)(1.234e-3, y, m)
+    with jax.disable_jit():
+        m_e = build_model(gb, op)
+        f_eager = vector_field(1.234e-3, y, m_e)
+    np.testing.assert_allclose(np.asarray(f_jit), np.asarray(f_eager), rtol=1e-12, atol=1e-9)
+
+
+def test_simulate_jit_equals_eager(thesis):
+    gb, op = thesis
+    kw = dict(duration=2e-4, settle=0.0, dt=5e-6)
+    r_jit = gj.simulate(gb, op, **kw)
+    with jax.disable_jit():
+        r_eager = gj.simulate(gb, op, **kw)
+    np.testing.assert_allclose(np.asarray(r_jit.q), np.asarray(r_eager.q), rtol=1e-10, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(r_jit.sensor), np.asarray(r_eager.sensor), rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_vmap_over_wear_equals_loop(thesis):
+    gb, op = thesis
+    L_CD = float(gb.stages[0].geometry().L_CD)
+    depths = jnp.array([0.0, 0.04, 0.1]) * L_CD
+
+    def run(depth):
+        g = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, depth)
+        return gj.mesh_lines(gj.simulate(g, op, **SHORT))[0]
+
+    batched = jax.vmap(run)(depths)
+    looped = jnp.stack([run(d) for d in depths])
+    np.testing.assert_allclose(np.asarray(batched), np.asarray(looped), rtol=1e-9)
+    # wear changes the response
+    assert float(jnp.max(jnp.abs(batched[0] - batched[2]))) > 1e-3 * float(jnp.max(batched[0]))
