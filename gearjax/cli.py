@@ -130,7 +130,7 @@ def main(argv=None):
     p.add_argument("--wear-stage", type=int, choices=(1, 2), default=1, help="stage whose pinion is worn (default 1)")
     p.add_argument("--friction", choices=("none", "constant", "ehl"), help="friction model (default from the file: ehl)")
     p.add_argument("--duration", type=float, default=1.0, help="analysed steady-state duration (s, default 1)")
-    p.add_argument("--settle", type=float, default=0.2, help="discarded start-up time (s, default 0.2)")
+    p.add_argument("--settle", type=float, default=0.3, help="discarded start-up time (s, default 0.3)")
     p.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print JSON")

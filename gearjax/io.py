@@ -186,8 +186,11 @@ def gearbox_from_dict(data: dict, path: str = "<dict>") -> tuple[Gearbox, Operat
     if oil.nu100 >= oil.nu40:
         raise GearboxFileError(f"{path}: [oil] viscosity_100c_cst = {oi['viscosity_100c_cst']} must be below viscosity_40c_cst = {oi['viscosity_40c_cst']}")
     fr = data.get("friction", {})
-    friction = make_friction(fr.get("model", "ehl"), mu=float(fr.get("constant_mu", 0.04)),
-                             v_eps=float(fr.get("smoothing_speed_m_per_s", 0.01)), where=f"{path}: [friction] model")
+    try:
+        friction = make_friction(fr.get("model", "ehl"), mu=float(fr.get("constant_mu", 0.04)),
+                                 v_eps=float(fr.get("smoothing_speed_m_per_s", 0.01)), where=f"{path}: [friction] model")
+    except ValueError as e:
+        raise GearboxFileError(str(e)) from None
     se = data.get("sensor", {})
     weights = None
     if "weights" in se:

@@ -97,7 +97,7 @@ def _check_options(duration, settle, dt, fs, solver, max_steps):
         raise ValueError(f"solver = {solver!r} is not known; choose one of {sorted(SOLVERS)}")
 
 
-def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, settle: float = 0.2,
+def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, settle: float = 0.3,
              dt: float = 5e-6, fs: float | None = None, solver: str = "rk4", adaptive: bool = False,
              rtol: float = 1e-6, atol: float = 1e-9, max_steps: int | None = None,
              friction=None, y0_offset=None, throw: bool = True, progress: bool = False) -> Response:

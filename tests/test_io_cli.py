@@ -1,0 +1,108 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import gearjax as gj
+from gearjax.cli import main
+from gearjax.io import default_gearbox_path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_example_file_is_the_embedded_default():
+    assert (ROOT / "calibration" / "configs" / "thesis_gearbox.toml").read_text() == default_gearbox_path().read_text()
+
+
+def test_thesis_defaults(thesis):
+    gb, op = thesis
+    assert float(op.speed) * 60 / (2 * np.pi) == pytest.approx(1485.0)
+    assert float(op.load_torque) == 316.0
+    assert float(op.oil_temperature) == pytest.approx(333.15)
+    assert float(gb.motor.inertia) == 0.129
+    assert isinstance(gb.friction, gj.XuKahramanEHL)
+    # ISO-derived stiffness density ~1.1e10 N/m^2 (PHYSICS.md 3)
+    for s in gb.stages:
+        assert float(s.stiffness_density) == pytest.approx(1.1e10, rel=0.05)
+
+
+def edited(tmp_path, old, new):
+    text = default_gearbox_path().read_text()
+    assert old in text
+    p = tmp_path / "gb.toml"
+    p.write_text(text.replace(old, new, 1))
+    return p
+
+
+@pytest.mark.parametrize("old,new,match", [
+    ("face_width_mm = 25.0", "face_width_m = 0.025", r"unknown key 'face_width_m' in \[stage 1\]"),
+    ("face_width_mm = 25.0", "", r"missing key 'face_width_mm' in \[stage 1\]"),
+    ("face_width_mm = 25.0", 'face_width_mm = "25 mm"', r"face_width_mm = '25 mm' is invalid: expected a finite number"),
+    ("face_width_mm = 25.0", "face_width_mm = -25.0", r"face_width_mm = -25.0 is invalid: expected a number > 0"),
+    ("poisson_ratio = 0.3", "poisson_ratio = 0.7", r"stage 1.poisson_ratio = 0.7 is out of range"),
+    ('pinion_hand = "LH"', 'pinion_hand = "left"', r"pinion_hand = 'left' is invalid: expected 'LH' or 'RH'"),
+    ("profile_shift_pinion = 0.154", "profile_shift_pinion = 0.0", r"stage 2: interference"),
+    ("[load]\n", "[lod]\n", r"unknown top-level key 'lod'"),
+    ("inertia_kgm2 = 0.129", "inertia_kgm2 = 0.0", r"\[motor\] inertia_kgm2 = 0.0 is invalid"),
+    ('model = "ehl"', 'model = "magic"', r"\[friction\] model = 'magic' is not known"),
+    ("weights = { y_p1 = 1.0 }", "weights = { q_p1 = 1.0 }", r"\[sensor\] weights"),
+    ("speed_rpm = 1485.0", "speed_rpm = 0.0", r"\[operating_point\] speed_rpm = 0.0 is invalid"),
+])
+def test_gearbox_file_errors(tmp_path, old, new, match):
+    p = edited(tmp_path, old, new)
+    with pytest.raises(gj.GearboxFileError, match=match) as e:
+        gj.load_gearbox(p)
+    assert str(p) in str(e.value)
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(gj.GearboxFileError, match="not found"):
+        gj.load_gearbox(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[stage]\nteeth = ")
+    with pytest.raises(gj.GearboxFileError, match="not valid TOML"):
+        gj.load_gearbox(bad)
+
+
+def test_explicit_values_override_iso(tmp_path):
+    p = edited(tmp_path, 'stiffness_density_n_per_mm_um = "iso"', "stiffness_density_n_per_mm_um = 12.5")
+    gb, _ = gj.load_gearbox(p)
+    assert float(gb.stages[0].stiffness_density) == pytest.approx(12.5e9)
+
+
+def test_cli_geometry_json(capsys):
+    main(["geometry", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    s1, s2 = rep["stages"]
+    for key in ("alpha_t_deg", "beta_b_deg", "base_radius_mm", "L_CD_mm", "eps_alpha", "eps_beta", "pairs"):
+        assert key in s1 and key in s2
+    assert s1["eps_alpha"] == pytest.approx(1.669, abs=1e-3) and s2["L_CD_mm"] == pytest.approx(9.188, abs=1e-3)
+    assert s1["base_radius_mm"] == pytest.approx([37.663, 30.520], abs=1e-3)
+    assert (s1["pairs"], s2["pairs"]) == (5, 3)
+
+
+def test_cli_bad_config_message(tmp_path, capsys):
+    with pytest.raises(SystemExit, match="gearbox file not found"):
+        main(["geometry", "--config", str(tmp_path / "missing.toml")])
+
+
+@pytest.mark.slow
+def test_cli_simulate_json(capsys):
+    main(["simulate", "--json", "--duration", "0.05", "--settle", "0.02", "--no-progress", "--wear-ratio", "0.02"])
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["operating_point"] == {"speed_rpm": pytest.approx(1485.0), "load_nm": 316.0, "oil_temp_c": pytest.approx(60.0)}
+    assert rep["mesh_frequency_hz"][0] == pytest.approx(1435.5)
+    assert rep["shaft_frequency_hz"][0] == pytest.approx(24.75)
+    assert rep["units"] == "m/s^2"
+    for st in ("stage1", "stage2"):
+        assert set(rep["harmonics"][st]) == {"1", "2", "3"}
+        assert all(np.isfinite(v) and v > 0 for v in rep["harmonics"][st].values())
+        assert set(rep["sidebands"][st]["1"]) == {"lower", "upper"}
+
+
+def test_cli_simulate_bad_input():
+    with pytest.raises(SystemExit, match="speed_rpm = -3"):
+        main(["simulate", "--speed-rpm", "-3"])
+    with pytest.raises(SystemExit, match="wear-ratio"):
+        main(["simulate", "--wear-ratio", "1.5"])
