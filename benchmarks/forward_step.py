@@ -1,0 +1,73 @@
+"""Forward-model cost: microseconds per RK4 step of the thesis gearbox, one trajectory.
+
+Separates compile time from run time, warms up, blocks until ready, and measures the
+friction models side by side in one process (absolute times on a shared machine are
+noise; the ratios are what to compare). Usage:
+
+    python benchmarks/forward_step.py [--steps N] [--quick] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+import gearjax as gj
+from gearjax.dynamics import build_model, static_equilibrium, vector_field
+
+
+def make_run(n_steps: int, dt: float = 5e-6):
+    @jax.jit
+    def run(gb, op):
+        m = build_model(gb, op)
+        y0 = jnp.concatenate([static_equilibrium(m), jnp.zeros(19)])
+
+        def step(y, t):
+            k1 = vector_field(t, y, m)
+            k2 = vector_field(t + dt / 2, y + dt / 2 * k1, m)
+            k3 = vector_field(t + dt / 2, y + dt / 2 * k2, m)
+            k4 = vector_field(t + dt, y + dt * k3, m)
+            return y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
+
+        return jax.lax.scan(step, y0, jnp.arange(n_steps) * dt)[0]
+
+    return run
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--quick", action="store_true", help="smoke mode for CI: few steps, no timing claims")
+    ap.add_argument("--json")
+    a = ap.parse_args(argv)
+    n = 200 if a.quick else a.steps
+    gb, op = gj.load_gearbox()
+    run = make_run(n)
+    rows = []
+    for name, fr in (("ehl", gj.XuKahramanEHL()), ("constant", gj.ConstantFriction(mu=0.04)), ("none", gj.NoFriction())):
+        g = eqx.tree_at(lambda g: g.friction, gb, fr)
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(g, op))
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(g, op))
+        el = time.perf_counter() - t0
+        rows.append({"friction": name, "us_per_rk4_step": el / n * 1e6, "first_call_s": compile_s, "steps": n})
+    base = rows[-1]["us_per_rk4_step"]
+    print(f"{'friction':10s} {'us/step':>10s} {'x no-friction':>14s} {'first call (s)':>15s}")
+    for r in rows:
+        print(f"{r['friction']:10s} {r['us_per_rk4_step']:10.2f} {r['us_per_rk4_step'] / base:14.2f} {r['first_call_s']:15.2f}")
+    out = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__, "rows": rows}
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(out, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
