@@ -11,11 +11,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
-import numpy as np
 
 from .contact import contact_line_lengths, flank_segments, mean_contact_length, pair_positions
 from .friction import NoFriction, effective_modulus, friction_loads
-from .geometry import StageGeometry, stage_geometry
+from .geometry import stage_geometry
 from .stiffness import equivalent_mass, mesh_damping
 
 N_DOF = 18
@@ -198,5 +197,5 @@ def _with_mean_stiffness(gearbox, stiffness_model):
     return eqx.tree_at(lambda g: g.mesh_stiffness, gearbox, stiffness_model)
 
 
-__all__ = ["Model", "StageGeometry", "build_model", "generalized_forces", "vector_field",
-           "total_energy", "static_equilibrium", "stage_state", "N_STATE", "N_DOF", "np"]
+__all__ = ["Model", "build_model", "generalized_forces", "vector_field", "total_energy",
+           "static_equilibrium", "stage_state", "N_STATE", "N_DOF"]

@@ -17,8 +17,9 @@ from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 
 
 class RK4(diffrax.AbstractERK):
-    """Classical 4th-order Runge-Kutta (fixed step; the embedded error estimate is the
-    difference to a 3rd-order Kutta 3/8... not provided: use with `ConstantStepSize`)."""
+    """Classical 4th-order Runge-Kutta. It has no embedded error estimate (`b_error` is
+    zero), so it is for fixed steps (`ConstantStepSize`) only; dense output by cubic
+    Hermite interpolation."""
 
     tableau: ClassVar[diffrax.ButcherTableau] = diffrax.ButcherTableau(
         c=np.array([0.5, 0.5, 1.0]),
@@ -85,6 +86,8 @@ def frequencies(gearbox: Gearbox, speed):
 
 
 def _check_options(duration, settle, dt, fs, solver, max_steps):
+    if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
+        raise ValueError(f"max_steps = {max_steps!r}: must be a positive integer")
     V.positive("duration", duration, "s")
     V.in_range("settle", settle, 0.0, 1e4, "s")
     V.positive("dt", dt, "s")
