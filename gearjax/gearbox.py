@@ -44,7 +44,8 @@ class GearStage(eqx.Module):
     `damping_ratio` mesh damping ratio xi; `wear_depth` uniform wear depth delta (m);
     `mesh_phase` transverse offset phi_0 of pair 1 (m); `young_modulus` (Pa),
     `poisson_ratio`; `roughness` composite rms surface roughness S (m);
-    `bore_radius_p`, `bore_radius_g` (m, for the fillet-foundation estimator);
+    `bore_radius_p`, `bore_radius_g` (m, for the fillet-foundation estimator; default 0.3 of
+    the reference radius when no shaft diameter is given);
     `n_pairs` pairs tracked (static, default ceil(eps_gamma)).
     """
 
