@@ -118,8 +118,14 @@ def test_simulate_steady_speed_and_finite(thesis):
     assert np.all(np.isfinite(np.asarray(r.sensor)))
     # the PI controller holds the input speed: speed fluctuation << 1 %
     assert float(jnp.max(jnp.abs(r.v[:, 0]))) < 0.01 * float(op.speed)
-    # mean mesh force carries the load: r_bp1 F ~ T_in
-    assert float(r.shaft_angle[-1, 0]) == pytest.approx(float(op.speed * r.t[-1] + r.q[-1, 0]))
+    # the mean stage-1 mesh force carries the input torque: r_bp1 mean(F_1) ~ T_L i (+ friction losses)
+    from gearjax.dynamics import stage_state
+
+    m = build_model(gb, op)
+    F = jax.vmap(lambda t, q, v: stage_state(m, 0, t, q, v).force)(r.t, r.q, r.v)
+    T_in = float(op.load_torque * gb.speed_ratios()[-1])
+    # measured ratio 1.012: the stage-1 mesh also carries the friction losses downstream
+    assert float(gb.stages[0].geometry().r_bp * jnp.mean(F)) == pytest.approx(T_in, rel=0.03)
     assert r.dof("y_p1").shape == r.t.shape
 
 
