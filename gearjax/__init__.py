@@ -9,6 +9,9 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from .bispectrum import bispectrum as bispectrum  # noqa: E402
+from .bispectrum import modulation_bispectrum as modulation_bispectrum  # noqa: E402
+from .bispectrum import msb_slice as msb_slice  # noqa: E402
 from .contact import contact_line_lengths as contact_line_lengths  # noqa: E402
 from .contact import flank_segments as flank_segments  # noqa: E402
 from .contact import pair_positions as pair_positions  # noqa: E402
@@ -17,8 +20,8 @@ from .friction import NoFriction as NoFriction  # noqa: E402
 from .friction import Oil as Oil  # noqa: E402
 from .friction import XuKahramanEHL as XuKahramanEHL  # noqa: E402
 from .friction import xu_kahraman_mu as xu_kahraman_mu  # noqa: E402
-from .gearbox import Bearing as Bearing  # noqa: E402
 from .gearbox import DOF_NAMES as DOF_NAMES  # noqa: E402
+from .gearbox import Bearing as Bearing  # noqa: E402
 from .gearbox import Gearbox as Gearbox  # noqa: E402
 from .gearbox import GearStage as GearStage  # noqa: E402
 from .gearbox import Motor as Motor  # noqa: E402
@@ -29,15 +32,30 @@ from .geometry import stage_geometry as stage_geometry  # noqa: E402
 from .io import GearboxFileError as GearboxFileError  # noqa: E402
 from .io import load_gearbox as load_gearbox  # noqa: E402
 from .io import thesis_gearbox as thesis_gearbox  # noqa: E402
+from .recording import Recording as Recording  # noqa: E402
+from .recording import RecordingError as RecordingError  # noqa: E402
+from .recording import load_recording as load_recording  # noqa: E402
 from .simulate import Response as Response  # noqa: E402
 from .simulate import SimulationError as SimulationError  # noqa: E402
 from .simulate import simulate as simulate  # noqa: E402
+from .spectrum import MeshLines as MeshLines  # noqa: E402
 from .spectrum import amplitude_spectrum as amplitude_spectrum  # noqa: E402
+from .spectrum import crest_factor as crest_factor  # noqa: E402
+from .spectrum import kurtosis as kurtosis  # noqa: E402
 from .spectrum import line_amplitude as line_amplitude  # noqa: E402
+from .spectrum import mesh_line_amplitudes as mesh_line_amplitudes  # noqa: E402
 from .spectrum import mesh_lines as mesh_lines  # noqa: E402
+from .spectrum import noise_floor as noise_floor  # noqa: E402
+from .spectrum import peak as peak  # noqa: E402
+from .spectrum import rms as rms  # noqa: E402
+from .spectrum import welch_spectrum as welch_spectrum  # noqa: E402
 from .stiffness import ContactLineStiffness as ContactLineStiffness  # noqa: E402
 from .stiffness import MeanStiffness as MeanStiffness  # noqa: E402
 from .stiffness import iso6336_stiffness as iso6336_stiffness  # noqa: E402
 from .stiffness import potential_energy_stiffness_density as potential_energy_stiffness_density  # noqa: E402
+from .synchronous import order_lines as order_lines  # noqa: E402
+from .synchronous import order_spectrum as order_spectrum  # noqa: E402
+from .synchronous import tach_pulses as tach_pulses  # noqa: E402
+from .synchronous import tsa as tsa  # noqa: E402
 
 __version__ = "0.1.0"

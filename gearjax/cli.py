@@ -1,4 +1,4 @@
-"""Command line: `gearjax geometry`, `gearjax simulate`."""
+"""Command line: `gearjax geometry`, `gearjax simulate`, `gearjax spectrum`."""
 
 from __future__ import annotations
 
@@ -40,21 +40,50 @@ def geometry_report(gearbox) -> dict:
     return {"stages": out}
 
 
+def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: dict, units: str) -> dict:
+    """The JSON layout shared by `gearjax simulate` and `gearjax spectrum`: harmonic and
+    first-order sideband amplitudes of each stage, and the noise floor next to each line
+    (`gearjax.spectrum.MeshLines`, one sideband order)."""
+    harm, side = np.asarray(lines.harmonics), np.asarray(lines.sidebands)
+    hf, sf = np.asarray(lines.harmonic_floor), np.asarray(lines.sideband_floor)
+    S, n_h = harm.shape
+
+    def per_stage(h, s):
+        return ({f"stage{j + 1}": {str(i + 1): float(h[j, i]) for i in range(n_h)} for j in range(S)},
+                {f"stage{j + 1}": {str(i + 1): {"lower": float(s[j, i, 0, 0]), "upper": float(s[j, i, 0, 1])}
+                                   for i in range(n_h)} for j in range(S)})
+
+    h, sb = per_stage(harm, side)
+    h_f, sb_f = per_stage(hf, sf)
+    return {
+        "operating_point": operating_point,
+        "mesh_frequency_hz": [float(f) for f in np.asarray(mesh_frequency_hz)],
+        "shaft_frequency_hz": [float(f) for f in np.asarray(shaft_frequency_hz)],
+        "harmonics": h,
+        "sidebands": sb,
+        "noise_floor": {"harmonics": h_f, "sidebands": sb_f},
+        "units": units,
+    }
+
+
 def mesh_report(response, op_human: dict) -> dict:
     """Mesh-harmonic and sideband amplitudes in the `gearjax simulate --json` layout."""
     from .spectrum import mesh_lines
 
-    harm, side = mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,))
-    harm, side = np.asarray(harm), np.asarray(side)
-    return {
-        "operating_point": op_human,
-        "mesh_frequency_hz": [float(f) for f in np.asarray(response.mesh_frequency)],
-        "shaft_frequency_hz": [float(f) for f in np.asarray(response.shaft_frequency)],
-        "harmonics": {f"stage{j + 1}": {str(i + 1): float(harm[j, i]) for i in range(3)} for j in range(2)},
-        "sidebands": {f"stage{j + 1}": {str(i + 1): {"lower": float(side[j, i, 0, 0]), "upper": float(side[j, i, 0, 1])}
-                                        for i in range(3)} for j in range(2)},
-        "units": "m/s^2",
-    }
+    lines = mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), floor=True)
+    return lines_report(lines, response.mesh_frequency, response.shaft_frequency, op_human, "m/s^2")
+
+
+def print_lines(rep: dict, what: str):
+    for j, key in enumerate(rep["harmonics"]):
+        fm = rep["mesh_frequency_hz"][j]
+        print(f"stage {j + 1}: f_m = {fm:.2f} Hz   amplitudes of {what} ({rep['units']}), noise floor in brackets")
+        for i, a in rep["harmonics"][key].items():
+            sb = rep["sidebands"][key][i]
+            fl = rep["noise_floor"]["harmonics"][key][i]
+            sfl = rep["noise_floor"]["sidebands"][key][i]
+            print(f"  {i}x f_m: {a:10.4g} [{fl:9.3g}]   lower sideband {sb['lower']:10.4g} [{sfl['lower']:9.3g}]"
+                  f"   upper sideband {sb['upper']:10.4g} [{sfl['upper']:9.3g}]")
 
 
 def cmd_geometry(args):
@@ -104,14 +133,129 @@ def cmd_simulate(args):
     if args.json:
         print(json.dumps(rep, indent=2))
         return
-    print(f"operating point: {speed:g} rpm, {load:g} N m (output shaft), oil {temp:g} degC")
-    for j in range(2):
-        fm = rep["mesh_frequency_hz"][j]
-        fr = rep["shaft_frequency_hz"][j]
-        print(f"stage {j + 1}: f_m = {fm:.2f} Hz, f_r = {fr:.3f} Hz   amplitudes of the sensor signal (m/s^2)")
-        for i in ("1", "2", "3"):
-            sb = rep["sidebands"][f"stage{j + 1}"][i]
-            print(f"  {i}x f_m: {rep['harmonics'][f'stage{j + 1}'][i]:10.4g}   lower sideband {sb['lower']:10.4g}   upper sideband {sb['upper']:10.4g}")
+    print(f"operating point: {speed:g} rpm, {load:g} N m (output shaft), oil {temp:g} degC; "
+          f"shaft frequencies {', '.join(f'{f:.3f}' for f in rep['shaft_frequency_hz'])} Hz")
+    print_lines(rep, "the sensor signal")
+
+
+def _ratio(text: str) -> float:
+    from fractions import Fraction
+
+    try:
+        v = float(Fraction(text))
+    except (ValueError, ZeroDivisionError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number or a fraction like 16/48") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: a speed ratio must be > 0")
+    return v
+
+
+def _index_or_name(text: str):
+    return int(text) if text.lstrip("-").isdigit() else text
+
+
+def spectrum_analysis(rec, channel, teeth, order_ratio, harmonics: int = 3, shaft_hz=None, revs_per_segment=None,
+                      segment_s=None):
+    """Mesh lines of one channel of a `Recording`: in the angle domain when it has a
+    tachometer (speed drift does not smear the lines), else in the time domain at
+    `shaft_hz`. **Returns:** `(MeshLines, mesh_hz, shaft_hz (per stage pinion shaft),
+    (f, amplitude) spectrum for plotting, domain)`."""
+    from .spectrum import mesh_line_amplitudes, welch_spectrum
+    from .synchronous import order_lines, order_spectrum
+
+    teeth = np.asarray(teeth, dtype=float)
+    ratio = np.asarray(order_ratio, dtype=float)
+    x = rec.channel(channel)
+    hs = tuple(range(1, harmonics + 1))
+    if rec.tach is not None:
+        f0 = rec.shaft_speed()
+        angle, a, b = rec.shaft_angle()
+        lines = order_lines(x[a:b], angle, teeth * ratio, ratio, hs, (1,), revs_per_segment=revs_per_segment)
+        o, amp = order_spectrum(x[a:b], angle, revs_per_segment=revs_per_segment)
+        f_plot = np.asarray(o) * f0
+        lines = lines._replace(harmonic_frequency=lines.harmonic_frequency * f0,
+                               sideband_frequency=lines.sideband_frequency * f0)
+        domain = "angle"
+    else:
+        if shaft_hz is None:
+            raise ValueError(f"{rec.source}: no tachometer channel, so the shaft speed is unknown: "
+                             "give --tach-channel and --ppr, or --shaft-hz")
+        f0 = float(shaft_hz)
+        nper = None if segment_s is None else int(round(segment_s * rec.fs))
+        lines = mesh_line_amplitudes(x, rec.fs, teeth * ratio * f0, ratio * f0, hs, (1,), nperseg=nper)
+        f_plot, amp = welch_spectrum(x, rec.fs, nperseg=nper)
+        domain = "time"
+    return lines, teeth * ratio * f0, ratio * f0, (np.asarray(f_plot), np.asarray(amp)), domain
+
+
+def plot_lines(path, spectrum, rep: dict, title: str):
+    """Save the amplitude spectrum with the mesh harmonics and sidebands marked."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ValueError("--plot needs matplotlib: pip install 'gearjax[plot]'") from None
+    f, amp = spectrum
+    n_h = len(next(iter(rep["harmonics"].values())))
+    fmax = (n_h + 0.5) * max(rep["mesh_frequency_hz"])
+    keep = (f > 0) & (f <= fmax)
+    fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
+    ax.semilogy(f[keep], amp[keep], lw=0.6, color="0.35", label="amplitude spectrum")
+    colours = ("tab:red", "tab:blue")
+    for j, key in enumerate(rep["harmonics"]):
+        fm, fr = rep["mesh_frequency_hz"][j], rep["shaft_frequency_hz"][j]
+        for i, a in rep["harmonics"][key].items():
+            fi = int(i) * fm
+            ax.plot(fi, a, "v", color=colours[j % 2], ms=7, label=f"stage {j + 1}: i f_m" if i == "1" else None)
+            sb = rep["sidebands"][key][i]
+            ax.plot([fi - fr, fi + fr], [sb["lower"], sb["upper"]], "o", mfc="none", color=colours[j % 2], ms=5,
+                    label=f"stage {j + 1}: i f_m +- f_r" if i == "1" else None)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel(f"amplitude ({rep['units']})")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def cmd_spectrum(args):
+    from pathlib import Path
+
+    from .recording import RecordingError, load_recording
+
+    try:
+        if len(args.order_ratio or [1.0]) != len(args.teeth):
+            raise ValueError(f"--order-ratio needs one value per --teeth value ({len(args.teeth)}): the speed of each "
+                             f"stage's pinion shaft over the tachometer shaft, e.g. --teeth 16 24 --order-ratio 1 16/48")
+        if (args.tach_channel is None) != (args.ppr is None):
+            raise ValueError("--tach-channel and --ppr go together")
+        if args.harmonics < 1:
+            raise ValueError(f"--harmonics = {args.harmonics} must be >= 1")
+        rec = load_recording(args.file, fs=args.fs, tach_channel=args.tach_channel, ppr=args.ppr,
+                             channels=None if args.channel is None else [args.channel])
+        lines, fm, fr, spec, domain = spectrum_analysis(
+            rec, 0, args.teeth, args.order_ratio or [1.0], args.harmonics, args.shaft_hz, args.revs_per_segment,
+            args.segment_s)
+    except (RecordingError, ValueError) as e:
+        sys.exit(f"gearjax: error: {e}")
+    op = {"shaft_speed_rpm": float(fr[0] / (args.order_ratio or [1.0])[0] * 60), "channel": rec.names[0],
+          "source": str(Path(args.file).name), "analysis": domain}
+    rep = lines_report(lines, fm, fr, op, rec.units[0])
+    if args.plot:
+        try:
+            plot_lines(args.plot, spec, rep, f"{Path(args.file).name}, channel {rec.names[0]}, "
+                       f"{op['shaft_speed_rpm']:.1f} rpm ({domain}-domain analysis)")
+        except ValueError as e:
+            sys.exit(f"gearjax: error: {e}")
+        print(f"gearjax: saved {args.plot}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return
+    print(f"{rep['operating_point']['source']}, channel {rec.names[0]}: tachometer shaft {op['shaft_speed_rpm']:.2f} rpm "
+          f"({domain}-domain analysis)")
+    print_lines(rep, f"channel {rec.names[0]}")
 
 
 def main(argv=None):
@@ -135,6 +279,29 @@ def main(argv=None):
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
+                       description="Mesh lines of one channel of a recording (text/csv, .zip, .npy, .npz, .mat; "
+                       "see gearjax.recording), in the layout of `gearjax simulate --json`. With a tachometer the "
+                       "signal is resampled to the shaft angle first, so speed drift does not smear the lines.")
+    p.add_argument("file", help="recording file (a sidecar FILE.toml may give fs_hz, channels, tach_channel, ppr)")
+    p.add_argument("--fs", type=float, help="sample rate (Hz)")
+    p.add_argument("--channel", type=_index_or_name, help="signal channel: column index counting from 0, or a name "
+                   "(default: the first column that is not the tachometer)")
+    p.add_argument("--tach-channel", type=_index_or_name, help="tachometer column (index from 0, or name)")
+    p.add_argument("--ppr", type=int, help="tachometer pulses per revolution")
+    p.add_argument("--shaft-hz", type=float, help="tachometer-shaft speed (Hz) when there is no tachometer")
+    p.add_argument("--teeth", type=int, nargs="+", required=True,
+                   help="teeth of each stage's pinion (1 or 2 values; mesh order = teeth x order ratio)")
+    p.add_argument("--order-ratio", type=_ratio, nargs="+",
+                   help="speed of each stage's pinion shaft over the tachometer shaft, numbers or fractions "
+                   "(default 1 for one stage; PHM09 helical: --teeth 16 24 --order-ratio 1 16/48)")
+    p.add_argument("--harmonics", type=int, default=3, help="mesh harmonics to report (default 3)")
+    p.add_argument("--revs-per-segment", type=int, help="with a tachometer: revolutions per averaged segment "
+                   "(default: the whole record, finest order resolution)")
+    p.add_argument("--segment-s", type=float, help="without a tachometer: seconds per averaged segment (default: all)")
+    p.add_argument("--plot", help="save the spectrum with the lines marked to this PNG file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_spectrum)
     args = parser.parse_args(argv)
     args.func(args)
 

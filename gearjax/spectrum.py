@@ -1,12 +1,28 @@
-"""Minimal spectra: a windowed amplitude spectrum and mesh-line amplitudes.
+"""Spectra and mesh-line extraction (thesis 3.2.3, Eqs 3.8-3.12), as pure JAX functions.
 
-The full condition-monitoring toolbox (Welch averaging, TSA, bispectra) is its own
-module; this is what `simulate` and the CLI need.
+Every function here takes a signal `x` (last axis = samples) and a sample rate `fs`, is
+differentiable in `x` (and in the line frequencies), and works under `jit` and `vmap`.
+The same functions serve the angle domain: pass samples per revolution as `fs` and
+orders as frequencies (`gearjax.synchronous.order_lines` does that for you).
+
+Amplitude convention: a sinusoid `A cos(2 pi f t + phi)` reads `A` (peak amplitude, the
+units of `x`), whether or not `f` falls on an FFT bin (see `line_amplitude`).
+
+Segment averaging (Welch): `nperseg` samples per segment (default: the whole record, one
+segment), `overlap` the fraction shared by consecutive segments. Amplitudes are averaged
+in power, `sqrt(mean_k |A_k|^2)`, so a line in white noise of variance `s^2` reads
+`sqrt(A^2 + 6 s^2 / nperseg)` on average (the Hann-window noise bandwidth is 1.5 bins).
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
+import numpy as np
+
+from . import _validation as V
 
 
 def hann(n: int):
@@ -14,53 +30,213 @@ def hann(n: int):
     return 0.5 - 0.5 * jnp.cos(2 * jnp.pi * jnp.arange(n) / n)
 
 
-def amplitude_spectrum(x, fs: float):
-    """One-sided Hann-windowed amplitude spectrum, amplitude-correct: a sinusoid of
-    amplitude A on a bin reads A. **Returns:** `(f (Hz), amplitude (units of x))`."""
+def _segmentation(n: int, nperseg, overlap: float) -> tuple[int, int, int]:
+    """(nperseg, hop, number of segments) for a record of n samples; validated."""
+    if nperseg is None:
+        nperseg = n
+    if isinstance(nperseg, (float, np.floating)) and float(nperseg).is_integer():
+        nperseg = int(nperseg)
+    if not isinstance(nperseg, (int, np.integer)) or not 8 <= nperseg <= n:
+        raise ValueError(f"nperseg = {nperseg!r} is not allowed: it must be an integer in [8, {n}] "
+                         f"(the record has {n} samples)")
+    if not 0.0 <= float(overlap) < 1.0:
+        raise ValueError(f"overlap = {overlap!r} is not allowed: it must be in [0, 1)")
+    hop = max(1, int(round(nperseg * (1.0 - float(overlap)))))
+    return int(nperseg), hop, 1 + (n - int(nperseg)) // hop
+
+
+def frames(x, nperseg=None, overlap: float = 0.5):
+    """Overlapping segments of `x`: shape `(..., n_segments, nperseg)`, each with its mean removed."""
     x = jnp.asarray(x)
-    n = x.shape[-1]
-    w = hann(n)
-    X = jnp.fft.rfft((x - jnp.mean(x, axis=-1, keepdims=True)) * w, axis=-1)
-    amp = 2.0 * jnp.abs(X) / jnp.sum(w)
-    return jnp.fft.rfftfreq(n, 1.0 / fs), amp
+    L, hop, F = _segmentation(x.shape[-1], nperseg, overlap)
+    idx = jnp.arange(F)[:, None] * hop + jnp.arange(L)[None, :]
+    seg = x[..., idx]
+    return seg - jnp.mean(seg, axis=-1, keepdims=True)
 
 
-def line_amplitude(x, fs: float, f):
-    """Amplitude (units of x) of the line at frequency `f` (Hz): the Hann-windowed
-    discrete-time Fourier transform evaluated exactly at `f`, `2 |sum w x e^{-i 2 pi f t}| / sum w`.
+def welch_spectrum(x, fs, nperseg=None, overlap: float = 0.5):
+    """Hann-windowed, segment-averaged one-sided amplitude spectrum.
 
-    Evaluating at the line frequency instead of the nearest FFT bin removes the
-    picket-fence error, so a line between bins still reads its amplitude (to within the
-    leakage of neighbouring lines, which the Hann window keeps below -31 dB at 2 bins),
-    and the result is differentiable in both `x` and `f`. `f` may be an array.
+    **Arguments:** `x` (..., n) signal, `fs` sample rate (Hz), `nperseg` samples per
+    segment (default all), `overlap` fraction in [0, 1).
+
+    **Returns:** `(f, amplitude)`: `f` (nperseg//2 + 1,) in Hz, resolution `fs/nperseg`;
+    `amplitude` (..., nperseg//2 + 1) in units of `x`, power-averaged over segments.
+    A sinusoid of amplitude A on a bin reads A.
     """
+    seg = frames(x, nperseg, overlap)
+    L = seg.shape[-1]
+    w = hann(L)
+    X = jnp.fft.rfft(seg * w, axis=-1)
+    amp2 = (2.0 * jnp.abs(X) / jnp.sum(w)) ** 2
+    return jnp.fft.rfftfreq(L, 1.0 / fs), jnp.sqrt(jnp.mean(amp2, axis=-2))
+
+
+def amplitude_spectrum(x, fs):
+    """One-sided Hann-windowed amplitude spectrum of the whole record (one segment):
+    a sinusoid of amplitude A on a bin reads A. **Returns:** `(f (Hz), amplitude (units of x))`."""
+    return welch_spectrum(x, fs, nperseg=None)
+
+
+def frame_dtft(x, fs, f, nperseg=None, overlap: float = 0.5):
+    """Complex amplitude of each Hann-windowed segment at the exact frequencies `f` (Hz):
+    `c_k(f) = 2 sum_n w_n x_k[n] exp(-i 2 pi f n / fs) / sum_n w_n`, phase referred to the
+    start of segment k. **Returns:** complex array `(n_segments, *f.shape)` (units of x)."""
     x = jnp.asarray(x)
-    n = x.shape[-1]
-    w = hann(n)
-    t = jnp.arange(n) / fs
-    f = jnp.asarray(f)
-    ph = 2 * jnp.pi * f[..., None] * t
-    xw = (x - jnp.mean(x)) * w
-    re = jnp.sum(xw * jnp.cos(ph), axis=-1)
-    im = jnp.sum(xw * jnp.sin(ph), axis=-1)
-    return 2.0 * jnp.sqrt(re**2 + im**2 + 1e-300) / jnp.sum(w)
+    if x.ndim != 1:
+        raise ValueError(f"x must be one signal (1-D), got shape {x.shape}; use jax.vmap for several")
+    seg = frames(x, nperseg, overlap)
+    L = seg.shape[-1]
+    w = hann(L)
+    f = jnp.asarray(f, dtype=float)
+    ph = 2 * jnp.pi * f[..., None] * (jnp.arange(L) / fs)
+    segw = seg * w
+    re = jnp.einsum("kl,...l->k...", segw, jnp.cos(ph))
+    im = -jnp.einsum("kl,...l->k...", segw, jnp.sin(ph))
+    return (re + 1j * im) * (2.0 / jnp.sum(w))
 
 
-def mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), signal=None):
-    """Amplitudes of `signal` (default `response.sensor`) at `i f_m` and `i f_m +- j f_r`
-    for each stage, f_r the stage's pinion shaft frequency.
+def line_amplitude(x, fs, f, nperseg=None, overlap: float = 0.5):
+    """Amplitude (units of x) of the line at frequency `f` (Hz, any shape).
 
-    **Returns:** `(harm, side)` with `harm[stage, i]` and `side[stage, i, j, 0/1]`
-    (lower / upper) as JAX arrays, `stage` in (0, 1).
+    The Hann-windowed discrete-time Fourier transform is evaluated *exactly at `f`*
+    (not at the nearest FFT bin) in each segment and power-averaged over segments:
+    `sqrt(mean_k |c_k(f)|^2)` (see `frame_dtft`). This removes the picket-fence error, so
+    a line between bins reads its amplitude to within the leakage of neighbouring
+    lines: a Hann window leaks `1/(pi d (d^2 - 1))` of a line `d` bins away (-45 dB at
+    4 bins, -70 dB at 10). Differentiable in `x` and `f`.
     """
-    x = response.sensor if signal is None else signal
-    fm = response.mesh_frequency
-    fr = response.shaft_frequency[:2]
+    c = frame_dtft(x, fs, f, nperseg, overlap)
+    p = jnp.mean(c.real**2 + c.imag**2, axis=0)
+    return jnp.sqrt(p + 1e-300)
+
+
+def noise_floor(x, fs, f, band, guard_bins: float = 3.0, nperseg=None, overlap: float = 0.5):
+    """Noise floor next to the line at `f` (Hz): the median of the segment-averaged
+    amplitude spectrum (`welch_spectrum`) over the bins `guard_bins * fs/nperseg <=
+    |f_k - f| <= band`, i.e. both sides of the line, outside its Hann main lobe (2 bins).
+
+    A bin holding only Gaussian noise of the same spectrum reads about this value (the
+    median of the Rayleigh distribution is 0.83 of its RMS). Strong lines raise it by
+    their window leakage (about -60 dB at 7 bins), which bounds the dynamic range the
+    floor can show. Not differentiated (a diagnostic). `band` (Hz) broadcasts with `f`.
+    **Returns:** array of `f`'s shape (units of x).
+    """
+    fk, amp = welch_spectrum(x, fs, nperseg, overlap)
+    df = fk[1] - fk[0]
+    f = jnp.asarray(f, dtype=float)
+    band = jnp.broadcast_to(jnp.asarray(band, dtype=float), f.shape)
+    d = jnp.abs(fk - f[..., None])
+    mask = (d >= guard_bins * df) & (d <= band[..., None])
+    n_in = jnp.sum(mask, axis=-1)
+    floor = jnp.nanmedian(jnp.where(mask, amp, jnp.nan), axis=-1)
+    if V.is_concrete(n_in):
+        if np.any(np.asarray(n_in) < 2):
+            raise ValueError(f"noise_floor: band = {float(jnp.min(band)):.4g} Hz holds fewer than 2 spectral bins outside "
+                             f"the line's main lobe at resolution fs/nperseg = {float(df):.4g} Hz: use a longer record "
+                             f"or a larger nperseg")
+    else:
+        floor = V.check(n_in < 2, "noise_floor: fewer than 2 spectral bins beside a line; the resolution fs/nperseg "
+                        "is too coarse: use a longer record or a larger nperseg", floor)
+    return jax.lax.stop_gradient(floor)
+
+
+class MeshLines(NamedTuple):
+    """Mesh-harmonic and sideband amplitudes of one signal (units of the signal).
+
+    Shapes: `S` stages, `I` harmonics, `J` sideband orders; the last axis of the
+    sideband arrays is (lower `i f_m - j f_r`, upper `i f_m + j f_r`). The `*_floor`
+    arrays are the noise floor next to each line (`noise_floor`, band `f_r / 2`), NaN-
+    free; zero when the floor was not requested. Frequencies in Hz (or orders)."""
+
+    harmonics: jnp.ndarray  # (S, I)
+    sidebands: jnp.ndarray  # (S, I, J, 2)
+    harmonic_floor: jnp.ndarray  # (S, I)
+    sideband_floor: jnp.ndarray  # (S, I, J, 2)
+    harmonic_frequency: jnp.ndarray  # (S, I)
+    sideband_frequency: jnp.ndarray  # (S, I, J, 2)
+
+
+def line_frequencies(mesh_frequency, shaft_frequency, harmonics=(1, 2, 3), sidebands=(1,)):
+    """`(f_h (S, I), f_s (S, I, J, 2))`: `i f_m` and `i f_m -+ j f_r` for each stage."""
+    fm = jnp.atleast_1d(jnp.asarray(mesh_frequency, dtype=float))
+    fr = jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))
     h = jnp.asarray(harmonics, dtype=float)
     s = jnp.asarray(sidebands, dtype=float)
     f_h = fm[:, None] * h[None, :]
-    f_lo = f_h[:, :, None] - fr[:, None, None] * s[None, None, :]
-    f_hi = f_h[:, :, None] + fr[:, None, None] * s[None, None, :]
-    harm = line_amplitude(x, response.fs, f_h)
-    side = jnp.stack([line_amplitude(x, response.fs, f_lo), line_amplitude(x, response.fs, f_hi)], axis=-1)
-    return harm, side
+    d = fr[:, None, None] * s[None, None, :]
+    f_s = jnp.stack([f_h[:, :, None] - d, f_h[:, :, None] + d], axis=-1)
+    return f_h, f_s
+
+
+def mesh_line_amplitudes(x, fs, mesh_frequency, shaft_frequency, harmonics=(1, 2, 3), sidebands=(1,),
+                         nperseg=None, overlap: float = 0.5, floor: bool = True) -> MeshLines:
+    """Amplitudes of `x` at `i f_m` and `i f_m +- j f_r` (thesis Eqs 3.9-3.12).
+
+    **Arguments:** `x` (n,) signal; `fs` sample rate (Hz); `mesh_frequency` (S,) and
+    `shaft_frequency` (S,) the mesh frequency of each stage and the shaft frequency
+    whose sidebands to read (Hz; thesis: the pinion shaft of the stage); `harmonics`,
+    `sidebands` the integers i and j; `nperseg`, `overlap` segment averaging (module
+    docstring); `floor` also estimate the noise floor next to each line.
+
+    Lines are read by `line_amplitude` (exact-frequency DTFT, no picket-fence error).
+    Raises `ValueError` (eagerly, or through `eqx.error_if` under jit) when a line lies
+    at or above the Nyquist frequency `fs/2` or below 0.
+    """
+    x = jnp.asarray(x)
+    f_h, f_s = line_frequencies(mesh_frequency, shaft_frequency, harmonics, sidebands)
+    top = jnp.max(f_s)
+    if V.is_concrete(top, f_s):
+        if float(top) >= fs / 2:
+            raise ValueError(f"fs = {fs:.6g} Hz cannot resolve the requested lines: the highest, "
+                             f"{float(top):.6g} Hz (harmonic {max(harmonics)} plus sideband {max(sidebands)}), "
+                             f"is at or above fs/2 = {fs / 2:.6g} Hz; ask for fewer harmonics or sample faster")
+        if float(jnp.min(f_s)) < 0:
+            raise ValueError(f"a lower sideband falls below 0 Hz ({float(jnp.min(f_s)):.4g} Hz): ask for fewer sideband "
+                             f"orders than f_m / f_r")
+    else:
+        x = V.check((top >= fs / 2) | (jnp.min(f_s) < 0),
+                    f"a requested mesh line lies outside [0, fs/2 = {fs / 2:.6g} Hz): fewer harmonics, or sample faster", x)
+    harm = line_amplitude(x, fs, f_h, nperseg, overlap)
+    side = line_amplitude(x, fs, f_s, nperseg, overlap)
+    if floor:
+        fr = jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))
+        hf = noise_floor(x, fs, f_h, 0.5 * fr[:, None], nperseg=nperseg, overlap=overlap)
+        sf = noise_floor(x, fs, f_s, 0.5 * fr[:, None, None, None], nperseg=nperseg, overlap=overlap)
+    else:
+        hf, sf = jnp.zeros_like(harm), jnp.zeros_like(side)
+    return MeshLines(harm, side, hf, sf, f_h, f_s)
+
+
+def mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), signal=None, nperseg=None, overlap: float = 0.5,
+               floor: bool = False) -> MeshLines:
+    """`mesh_line_amplitudes` of a simulation: the signal is `signal` (default
+    `response.sensor`), the lines those of `response.mesh_frequency`, with sidebands of
+    each stage's pinion shaft (`response.shaft_frequency[:2]`)."""
+    x = response.sensor if signal is None else signal
+    return mesh_line_amplitudes(x, response.fs, response.mesh_frequency, response.shaft_frequency[:2],
+                                harmonics, sidebands, nperseg, overlap, floor)
+
+
+def rms(x):
+    """Root mean square about the mean (thesis Eqs 3.1-3.2), over the last axis."""
+    x = jnp.asarray(x)
+    return jnp.sqrt(jnp.mean((x - jnp.mean(x, axis=-1, keepdims=True)) ** 2, axis=-1))
+
+
+def peak(x):
+    """Peak level `max |x|` (thesis Eq 3.4), over the last axis."""
+    return jnp.max(jnp.abs(jnp.asarray(x)), axis=-1)
+
+
+def crest_factor(x):
+    """Crest factor, peak level / RMS (thesis Eq 3.3); a sinusoid gives sqrt(2)."""
+    return peak(x) / rms(x)
+
+
+def kurtosis(x):
+    """Kurtosis, the normalised fourth central moment (thesis Eq 3.5; Gaussian noise
+    gives 3, a sinusoid 1.5), over the last axis."""
+    x = jnp.asarray(x)
+    d = x - jnp.mean(x, axis=-1, keepdims=True)
+    return jnp.mean(d**4, axis=-1) / jnp.mean(d**2, axis=-1) ** 2

@@ -52,7 +52,8 @@ def test_potential_energy_hertz_term_and_gradient(thesis):
     import equinox as eqx
 
     # every compliance term is proportional to 1/E at fixed nu, so d k / dE = k / E
-    k = lambda E: potential_energy_stiffness(eqx.tree_at(lambda t: t.young_modulus, s, E), g.L_CP, s.bore_radius_p, s.bore_radius_g)
+    def k(E):
+        return potential_energy_stiffness(eqx.tree_at(lambda t: t.young_modulus, s, E), g.L_CP, s.bore_radius_p, s.bore_radius_g)
     E0 = 206e9
     assert float(jax.grad(k)(E0)) == pytest.approx(float(k(E0)) / E0, rel=1e-9)
 

@@ -26,8 +26,7 @@ def harmonic_loss(thesis):
     @jax.jit
     def loss(theta):
         r = gj.simulate(with_params(gb, theta), op, **SHORT)
-        harm, side = gj.mesh_lines(r)
-        return harm[0, 1]  # 2nd stage-1 mesh harmonic (m/s^2)
+        return gj.mesh_lines(r).harmonics[0, 1]  # 2nd stage-1 mesh harmonic (m/s^2)
 
     return loss
 
@@ -72,7 +71,7 @@ def test_vmap_over_wear_equals_loop(thesis):
 
     def run(depth):
         g = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, depth)
-        return gj.mesh_lines(gj.simulate(g, op, **SHORT))[0]
+        return gj.mesh_lines(gj.simulate(g, op, **SHORT)).harmonics
 
     batched = jax.vmap(run)(depths)
     looped = jnp.stack([run(d) for d in depths])

@@ -1,0 +1,321 @@
+"""Signal chain on synthetic signals with known content: spectra, lines, noise floor,
+features, time synchronous averaging, bispectra; and gradients through the chain."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gearjax as gj
+from gearjax import synchronous as sync
+
+FS = 10_000.0
+
+
+def tones(t, amps, freqs, phases=None):
+    phases = np.zeros(len(amps)) if phases is None else phases
+    return sum(a * np.cos(2 * np.pi * f * t + p) for a, f, p in zip(amps, freqs, phases))
+
+
+def test_sum_of_sinusoids_between_bins_reads_back_within_1_percent():
+    t = np.arange(20_000) / FS  # 2 s: 0.5 Hz bins; the tones fall between bins
+    amps, freqs = [1.0, 0.5, 0.2, 0.05], [123.37, 777.71, 2001.13, 3333.3]
+    x = tones(t, amps, freqs, [0.3, 1.1, -2.0, 0.7])
+    got = np.asarray(gj.line_amplitude(x, FS, jnp.array(freqs)))
+    np.testing.assert_allclose(got, amps, rtol=0.01)
+    # also segment-averaged, with 50 % overlap
+    got = np.asarray(gj.line_amplitude(x, FS, jnp.array(freqs), nperseg=4096))
+    np.testing.assert_allclose(got, amps, rtol=0.01)
+
+
+def test_welch_spectrum_is_amplitude_correct_on_a_bin():
+    t = np.arange(40_960) / FS
+    x = 0.7 * np.sin(2 * np.pi * (FS / 4096 * 300) * t)  # exactly on bin 300 of 4096
+    f, a = gj.welch_spectrum(x, FS, nperseg=4096)
+    k = int(np.argmax(np.asarray(a)))
+    assert float(f[k]) == pytest.approx(FS / 4096 * 300)
+    assert float(a[k]) == pytest.approx(0.7, rel=1e-9)
+    assert np.asarray(f)[1] == pytest.approx(FS / 4096)
+
+
+def test_amplitude_modulated_carrier_gives_sidebands_of_the_right_amplitude():
+    t = np.arange(30_000) / FS
+    A, m, fm, fr = 2.0, 0.3, 1234.5, 27.3
+    x = A * (1 + m * np.cos(2 * np.pi * fr * t + 0.4)) * np.cos(2 * np.pi * fm * t)
+    ml = gj.mesh_line_amplitudes(x, FS, [fm], [fr], harmonics=(1, 2), sidebands=(1, 2))
+    assert float(ml.harmonics[0, 0]) == pytest.approx(A, rel=0.01)
+    np.testing.assert_allclose(np.asarray(ml.sidebands[0, 0, 0]), [A * m / 2] * 2, rtol=0.01)
+    # no second harmonic and no second-order sidebands: they sit at the floor (leakage only)
+    assert float(ml.harmonics[0, 1]) < 1e-3 * A
+    assert float(jnp.max(ml.sidebands[0, 0, 1])) < 1e-3 * A
+    np.testing.assert_allclose(np.asarray(ml.harmonic_frequency[0]), [fm, 2 * fm])
+    np.testing.assert_allclose(np.asarray(ml.sideband_frequency[0, 0, 0]), [fm - fr, fm + fr])
+
+
+def test_harmonics_in_white_noise_at_0_db_snr_after_averaging():
+    rng = np.random.default_rng(0)
+    t = np.arange(200_000) / FS
+    amps = [1.0, 0.5, 0.3]
+    x = tones(t, amps, [500.3, 1000.6, 1500.9], [0.1, 2.0, -1.0])
+    power = np.mean(x**2)
+    noise = rng.normal(0.0, np.sqrt(power), t.size)  # SNR 0 dB
+    ml = gj.mesh_line_amplitudes(x + noise, FS, [500.3], [40.0], nperseg=4096)
+    np.testing.assert_allclose(np.asarray(ml.harmonics[0]), amps, rtol=0.04)
+    # the floor is the averaged noise amplitude sqrt(6 s^2 / nperseg) (Hann: 1.5 bins noise bandwidth)
+    expected = np.sqrt(6 * power / 4096)
+    np.testing.assert_allclose(np.asarray(ml.harmonic_floor[0]), expected, rtol=0.1)
+    np.testing.assert_allclose(np.asarray(ml.sideband_floor[0]), expected, rtol=0.1)
+    # no sidebands in this signal: they read the noise, harmonics stand far above it
+    assert float(jnp.max(ml.sidebands / ml.sideband_floor)) < 2.0
+    np.testing.assert_allclose(np.asarray(ml.harmonics / ml.harmonic_floor)[0], np.array(amps) / expected, rtol=0.1)
+    # one segment: the floor is the median of a Rayleigh amplitude, 0.83 of its RMS
+    fl = gj.noise_floor(noise, FS, 2500.0, band=200.0)
+    assert float(fl) == pytest.approx(np.sqrt(np.log(2)) * np.sqrt(6 * power / t.size), rel=0.05)
+
+
+def test_line_amplitude_errors():
+    x = np.zeros(1000)
+    with pytest.raises(ValueError, match="fs = 1000 Hz cannot resolve the requested lines"):
+        gj.mesh_line_amplitudes(x, 1000.0, [200.0], [10.0], harmonics=(1, 2, 3))
+    with pytest.raises(ValueError, match="nperseg = 5000 is not allowed"):
+        gj.line_amplitude(x, 1000.0, 10.0, nperseg=5000)
+    with pytest.raises(ValueError, match="overlap = 1.0 is not allowed"):
+        gj.line_amplitude(x, 1000.0, 10.0, nperseg=100, overlap=1.0)
+    with pytest.raises(ValueError, match="band = 1 Hz holds fewer than 2 spectral bins"):
+        gj.noise_floor(x, 1000.0, 100.0, band=1.0)
+    with pytest.raises(ValueError, match="lower sideband falls below 0 Hz"):
+        gj.mesh_line_amplitudes(x, 1000.0, [20.0], [30.0])
+
+
+def test_line_frequency_check_under_jit():
+    x = jnp.zeros(1000)
+
+    @jax.jit
+    def f(fm):
+        return gj.mesh_line_amplitudes(x, 1000.0, fm[None], jnp.array([10.0]), floor=False).harmonics
+
+    assert np.all(np.isfinite(np.asarray(f(jnp.array(100.0)))))
+    with pytest.raises(Exception, match="outside \\[0, fs/2"):
+        jax.block_until_ready(f(jnp.array(200.0)))
+
+
+def test_time_domain_features():
+    t = np.arange(100_000) / FS
+    s = 3.0 * np.sin(2 * np.pi * 50 * t) + 1.0  # the mean is removed (Eq 3.1)
+    assert float(gj.rms(s)) == pytest.approx(3 / np.sqrt(2), rel=1e-6)
+    assert float(gj.peak(s)) == pytest.approx(4.0, rel=1e-6)
+    assert float(gj.kurtosis(s)) == pytest.approx(1.5, rel=1e-4)
+    assert float(gj.crest_factor(s - 1.0)) == pytest.approx(np.sqrt(2), rel=1e-4)
+    g = np.random.default_rng(1).normal(size=400_000)
+    assert float(gj.kurtosis(g)) == pytest.approx(3.0, abs=0.05)
+    # an impulse train is impulsive: high crest factor and kurtosis
+    imp = np.zeros(10_000)
+    imp[::1000] = 1.0
+    assert float(gj.kurtosis(imp)) > 50 and float(gj.crest_factor(imp)) > 9
+
+
+# ------------------------------------------------------------------ synchronous averaging
+
+def periodic(theta):
+    """A waveform periodic in the shaft angle: shaft orders 1 and 3, and a 'mesh' at order 20."""
+    return np.cos(theta) + 0.5 * np.cos(3 * theta + 1.0) + 0.3 * np.cos(20 * theta + 0.5)
+
+
+def drifting_record(ppr, drift=0.02, f0=20.0, duration=6.0, sigma=1.0, seed=2):
+    t = np.arange(int(duration * FS)) / FS
+    theta = 2 * np.pi * f0 * (t + 0.5 * drift * t**2 / duration)  # speed rises by `drift` over the record
+    tach = (np.mod(theta * ppr / (2 * np.pi), 1.0) < 0.5).astype(float)
+    noise = np.random.default_rng(seed).normal(0.0, sigma, t.size)
+    return t, theta, tach, noise
+
+
+@pytest.mark.parametrize("ppr", [1, 10])
+def test_tsa_recovers_waveform_under_2_percent_drift_and_improves_snr_by_sqrt_n(ppr):
+    t, theta, tach, noise = drifting_record(ppr)
+    t_p = gj.tach_pulses(tach, FS, ppr)
+    # the mean speed is what the pulses say
+    f_mean = (len(t_p) - 1) / ppr / (t_p[-1] - t_p[0])
+    f_true = (theta[-1] - theta[0]) / (2 * np.pi) / (t[-1] - t[0])
+    assert f_mean == pytest.approx(f_true, rel=2e-3)
+    angle, a, b = sync.angle_from_pulses(t_p, ppr, FS, t.size)
+    x = periodic(theta) + noise
+    s = gj.tsa(x[a:b], angle)
+    n = s.n_rev
+    assert n >= 100
+    # the angle of the first pulse is the TSA's zero
+    theta0 = np.round(np.interp(t_p[0], t, theta) / (2 * np.pi / ppr)) * 2 * np.pi / ppr
+    truth = periodic(theta0 + np.asarray(s.angle))
+    err = np.asarray(s.average) - truth
+    # averaging is linear: the TSA of the noise alone is the error's noise part
+    s_noise = gj.tsa(noise[a:b], angle, s.samples_per_rev)
+    one_rev = float(np.std(np.asarray(s_noise.resampled), axis=1).mean())
+    averaged = float(np.std(np.asarray(s_noise.average)))
+    assert one_rev / averaged == pytest.approx(np.sqrt(n), rel=0.15)
+    # and the error beyond noise (tach quantisation, interpolation) stays well below it
+    assert np.sqrt(np.mean(err**2)) < 1.5 * averaged
+    # the periodic part of the average reads the right orders (order spectrum of the average)
+    amp = np.abs(np.fft.rfft(np.asarray(s.average))) * 2 / s.samples_per_rev
+    np.testing.assert_allclose(amp[[1, 3, 20]], [1.0, 0.5, 0.3], atol=0.02)
+
+
+def test_tsa_of_simulation_uses_its_shaft_angle():
+    """A 'simulation' whose input shaft angle drifts: TSA over the angle, any shaft."""
+    t, theta, _, noise = drifting_record(1, drift=0.02, sigma=0.2)
+
+    class Fake:  # the two fields of Response that TSA needs
+        shaft_angle = np.stack([theta * 0, theta, theta * 16 / 48, theta * 0, theta * 16 / 48 * 24 / 40, theta * 0], 1)
+
+    ang = sync.response_angle(Fake, "intermediate")
+    x = np.cos(3 * ang) + noise  # order 3 of the intermediate shaft
+    s = gj.tsa(x, ang)
+    amp = np.abs(np.fft.rfft(np.asarray(s.average))) * 2 / s.samples_per_rev
+    assert amp[3] == pytest.approx(1.0, abs=0.02)
+    assert amp[1] < 0.05
+    with pytest.raises(ValueError, match="shaft = 'idler' is not allowed"):
+        sync.response_angle(Fake, "idler")
+
+
+def test_order_spectrum_and_order_lines_are_sharp_under_drift():
+    t, theta, _, noise = drifting_record(1, drift=0.05, sigma=0.1)
+    x = 0.8 * (1 + 0.25 * np.cos(theta)) * np.cos(20 * theta)  # order 20 modulated at order 1
+    # in the time domain the 5 % drift smears the line over ~20 bins ...
+    ml_t = gj.mesh_line_amplitudes(x, FS, [20 * 20.5], [20.5])
+    assert float(ml_t.harmonics[0, 0]) < 0.5
+    # ... resampled to the angle it reads the amplitudes
+    ml = gj.order_lines(x + noise, theta, [20.0], [1.0], harmonics=(1,))
+    assert float(ml.harmonics[0, 0]) == pytest.approx(0.8, rel=0.01)
+    np.testing.assert_allclose(np.asarray(ml.sidebands[0, 0, 0]), [0.1, 0.1], rtol=0.05)
+    o, a = gj.order_spectrum(x, theta, revs_per_segment=16)
+    assert float(o[int(np.argmax(np.asarray(a)))]) == pytest.approx(20.0)
+    assert float(o[1]) == pytest.approx(1 / 16)
+
+
+def test_tach_errors():
+    with pytest.raises(ValueError, match="found 3 pulses .* at least 21"):
+        gj.tach_pulses(np.tile([0.0] * 5 + [5.0] * 5, 3), FS, 10)
+    tach = np.tile([0.0] * 5 + [5.0] * 5, 40)
+    tach[200:215] = 0.0  # a missed pulse
+    with pytest.raises(ValueError, match="a pulse was missed"):
+        gj.tach_pulses(tach, FS, 1)
+    with pytest.raises(ValueError, match="ppr = 0"):
+        gj.tach_pulses(tach, FS, 0)
+    with pytest.raises(ValueError, match="angle must increase"):
+        gj.tsa(np.zeros(100), np.r_[np.arange(50), np.arange(50)[::-1]] * 1.0)
+
+
+# ------------------------------------------------------------------ bispectra
+
+L = 512
+
+
+def framed(n_frames, make, seed=3):
+    """Concatenated frames of L samples, each with its own random phases (so only
+    phase relations that hold in every frame survive averaging)."""
+    rng = np.random.default_rng(seed)
+    n = np.arange(L) / FS
+    return np.concatenate([make(n, rng) for _ in range(n_frames)])
+
+
+F_C, F_M = 100 * FS / L, 6 * FS / L  # on bins 100 and 6
+
+
+def test_msb_of_phase_coupled_modulation_peaks_with_coherence_one():
+    def am(n, rng):
+        pc, pm = rng.uniform(-np.pi, np.pi, 2)
+        return (1 + 0.4 * np.cos(2 * np.pi * F_M * n + pm)) * np.cos(2 * np.pi * F_C * n + pc) + 0.01 * rng.normal(size=L)
+
+    x = framed(90, am)
+    msb = gj.modulation_bispectrum(x, FS, nperseg=L, overlap=0.0, n_mod=20, n_carrier=160)
+    mag = np.abs(np.asarray(msb.B))
+    # f1 = 0 is the power spectrum squared (Eq 3.36), and f1 of 1-2 bins couples the carrier's own
+    # Hann main lobe (+-2 bins) with itself: look at modulation beyond the main lobe
+    mag[:3] = 0
+    i, j = np.unravel_index(np.argmax(mag), mag.shape)
+    assert (float(msb.f_mod[i]), float(msb.f_carrier[j])) == pytest.approx((F_M, F_C))
+    assert float(msb.b2[i, j]) > 0.99
+    # magnitude: |X(fc+fm)| |X(fc-fm)| |X(fc)|^2 = 0.2 * 0.2 * 1 (Eq 3.32)
+    assert mag[i, j] == pytest.approx(0.04, rel=0.02)
+    # the slice at the carrier over modulating frequencies, at exact frequencies
+    B, b2 = gj.msb_slice(x, FS, F_C, [F_M, 2 * F_M], nperseg=L, overlap=0.0)
+    assert float(b2[0]) > 0.99 and float(b2[1]) < 0.1
+
+
+def test_msb_of_independent_tones_has_coherence_near_zero():
+    def independent(n, rng):
+        p = rng.uniform(-np.pi, np.pi, 3)
+        return sum(a * np.cos(2 * np.pi * f * n + q) for a, f, q in zip([1.0, 0.2, 0.2], [F_C, F_C - F_M, F_C + F_M], p))
+
+    x = framed(90, independent)
+    B, b2 = gj.msb_slice(x, FS, F_C, [F_M], nperseg=L, overlap=0.0)
+    assert float(b2[0]) < 0.05  # ~1/90 expected from finite averaging
+    msb = gj.modulation_bispectrum(x, FS, nperseg=L, overlap=0.0, n_mod=20, n_carrier=160)
+    assert float(msb.b2[6, 100]) < 0.05
+
+
+def test_conventional_bispectrum_quadratic_phase_coupling():
+    f1, f2 = 40 * FS / L, 70 * FS / L
+
+    def qpc(coupled):
+        def make(n, rng):
+            p1, p2, p3 = rng.uniform(-np.pi, np.pi, 3)
+            p3 = p1 + p2 if coupled else p3
+            return (np.cos(2 * np.pi * f1 * n + p1) + np.cos(2 * np.pi * f2 * n + p2)
+                    + 0.5 * np.cos(2 * np.pi * (f1 + f2) * n + p3) + 0.1 * rng.normal(size=L))
+        return make
+
+    bc = gj.bispectrum(framed(90, qpc(True)), FS, nperseg=L, overlap=0.0)
+    bi = gj.bispectrum(framed(90, qpc(False)), FS, nperseg=L, overlap=0.0)
+    assert float(bc.f[40]) == pytest.approx(f1)
+    assert float(bc.b2[40, 70]) > 0.95 and float(bc.b2[70, 40]) > 0.95  # symmetric (Eq 3.29)
+    assert float(bi.b2[40, 70]) < 0.05
+    assert abs(complex(bc.B[40, 70])) == pytest.approx(0.5, rel=0.05)  # |X(f1)||X(f2)||X(f1+f2)|
+
+
+def test_bicoherences_stay_in_unit_interval():
+    x = np.random.default_rng(4).normal(size=20_000)
+    x = x + np.cos(2 * np.pi * 0.05 * np.arange(x.size)) * (1 + 0.5 * x)
+    b = gj.bispectrum(x, FS, nperseg=256, overlap=0.7)
+    m = gj.modulation_bispectrum(x, FS, nperseg=256, overlap=0.7)
+    for b2 in (b.b2, m.b2):
+        b2 = np.asarray(b2)
+        assert np.all(np.isfinite(b2)) and b2.min() >= 0.0 and b2.max() <= 1.0 + 1e-12
+    assert b.b2.shape == (65, 65) and m.b2.shape == (33, 129)
+
+
+# ------------------------------------------------------------------ gradients
+
+@pytest.fixture(scope="module")
+def simulated(thesis):
+    gb, op = thesis
+    return gb.stages[0].z_p, gj.simulate(gb, op, duration=0.2, settle=0.3, dt=5e-6)
+
+
+def test_grad_through_line_extraction_of_a_simulated_signal(simulated):
+    _, r = simulated
+    x0 = r.sensor
+    fm, fr = r.mesh_frequency, r.shaft_frequency[:2]
+
+    def loss(x):
+        ml = gj.mesh_line_amplitudes(x, r.fs, fm, fr, harmonics=(1, 2), sidebands=(1,), floor=False)
+        return jnp.sum(jnp.log(ml.harmonics)) + jnp.sum(ml.sidebands)
+
+    g = jax.grad(loss)(x0)
+    assert np.all(np.isfinite(np.asarray(g))) and float(jnp.max(jnp.abs(g))) > 0
+    # small step: the healthy model's sidebands are ~1e-5 of the signal, and |.| is only smooth away from 0
+    v = jax.random.normal(jax.random.PRNGKey(0), x0.shape) * 1e-7 * float(jnp.std(x0))
+    fd = (loss(x0 + v) - loss(x0 - v)) / 2
+    assert float(jnp.vdot(g, v)) == pytest.approx(float(fd), rel=1e-4)
+
+
+def test_grad_through_tsa_and_order_lines(simulated):
+    z, r = simulated  # stage-1 pinion teeth: the stage-1 mesh order of the input shaft
+    ang = sync.response_angle(r, "input")
+
+    def loss(x):
+        return gj.order_lines(x, ang, [float(z)], [1.0], harmonics=(1,), floor=False).harmonics[0, 0]
+
+    g = jax.grad(loss)(r.sensor)
+    assert np.all(np.isfinite(np.asarray(g)))
+    # the order-domain and time-domain readings of a steady simulation agree
+    ml = gj.mesh_lines(r, harmonics=(1,))
+    assert float(loss(r.sensor)) == pytest.approx(float(ml.harmonics[0, 0]), rel=0.05)
