@@ -40,10 +40,11 @@ def geometry_report(gearbox) -> dict:
     return {"stages": out}
 
 
-def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: dict, units: str) -> dict:
+def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: dict, units: str,
+                 with_floor: bool = True) -> dict:
     """The JSON layout shared by `gearjax simulate` and `gearjax spectrum`: harmonic and
     first-order sideband amplitudes of each stage, and the noise floor next to each line
-    (`gearjax.spectrum.MeshLines`, one sideband order)."""
+    (`gearjax.spectrum.MeshLines`, one sideband order; null when `with_floor` is False)."""
     harm, side = np.asarray(lines.harmonics), np.asarray(lines.sidebands)
     hf, sf = np.asarray(lines.harmonic_floor), np.asarray(lines.sideband_floor)
     S, n_h = harm.shape
@@ -54,7 +55,7 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
                                    for i in range(n_h)} for j in range(S)})
 
     h, sb = per_stage(harm, side)
-    h_f, sb_f = per_stage(hf, sf)
+    h_f, sb_f = per_stage(hf, sf) if with_floor else (None, None)
     return {
         "operating_point": operating_point,
         "mesh_frequency_hz": [float(f) for f in np.asarray(mesh_frequency_hz)],
@@ -70,8 +71,12 @@ def mesh_report(response, op_human: dict) -> dict:
     """Mesh-harmonic and sideband amplitudes in the `gearjax simulate --json` layout."""
     from .spectrum import mesh_lines
 
-    lines = mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), floor=True)
-    return lines_report(lines, response.mesh_frequency, response.shaft_frequency, op_human, "m/s^2")
+    try:
+        lines, with_floor = mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), floor=True), True
+    except ValueError as e:  # a record too short to resolve the bins beside a line
+        print(f"gearjax: no noise floor: {e}", file=sys.stderr)
+        lines, with_floor = mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), floor=False), False
+    return lines_report(lines, response.mesh_frequency, response.shaft_frequency, op_human, "m/s^2", with_floor)
 
 
 def print_lines(rep: dict, what: str):
@@ -80,8 +85,9 @@ def print_lines(rep: dict, what: str):
         print(f"stage {j + 1}: f_m = {fm:.2f} Hz   amplitudes of {what} ({rep['units']}), noise floor in brackets")
         for i, a in rep["harmonics"][key].items():
             sb = rep["sidebands"][key][i]
-            fl = rep["noise_floor"]["harmonics"][key][i]
-            sfl = rep["noise_floor"]["sidebands"][key][i]
+            nf = rep["noise_floor"]
+            fl = nf["harmonics"][key][i] if nf["harmonics"] else math.nan
+            sfl = nf["sidebands"][key][i] if nf["sidebands"] else {"lower": math.nan, "upper": math.nan}
             print(f"  {i}x f_m: {a:10.4g} [{fl:9.3g}]   lower sideband {sb['lower']:10.4g} [{sfl['lower']:9.3g}]"
                   f"   upper sideband {sb['upper']:10.4g} [{sfl['upper']:9.3g}]")
 

@@ -90,7 +90,8 @@ def test_cli_bad_config_message(tmp_path, capsys):
 @pytest.mark.slow
 def test_cli_simulate_json(capsys):
     main(["simulate", "--json", "--duration", "0.05", "--settle", "0.02", "--no-progress", "--wear-ratio", "0.02"])
-    rep = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    rep = json.loads(cap.out)
     assert rep["operating_point"] == {"speed_rpm": pytest.approx(1485.0), "load_nm": 316.0, "oil_temp_c": pytest.approx(60.0)}
     assert rep["mesh_frequency_hz"][0] == pytest.approx(1435.5)
     assert rep["shaft_frequency_hz"][0] == pytest.approx(24.75)
@@ -99,6 +100,9 @@ def test_cli_simulate_json(capsys):
         assert set(rep["harmonics"][st]) == {"1", "2", "3"}
         assert all(np.isfinite(v) and v > 0 for v in rep["harmonics"][st].values())
         assert set(rep["sidebands"][st]["1"]) == {"lower", "upper"}
+    # 0.05 s gives 20 Hz bins: too coarse for a floor within f_r/2 of a line, so it is null, and says so
+    assert rep["noise_floor"] == {"harmonics": None, "sidebands": None}
+    assert "no noise floor" in cap.err
 
 
 def test_cli_simulate_bad_input():

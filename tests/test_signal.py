@@ -287,7 +287,7 @@ def test_bicoherences_stay_in_unit_interval():
 @pytest.fixture(scope="module")
 def simulated(thesis):
     gb, op = thesis
-    return gb.stages[0].z_p, gj.simulate(gb, op, duration=0.2, settle=0.3, dt=5e-6)
+    return gb.stages[0].z_p, gj.simulate(gb, op, duration=0.4, settle=0.3, dt=5e-6)
 
 
 def test_grad_through_line_extraction_of_a_simulated_signal(simulated):
@@ -319,3 +319,13 @@ def test_grad_through_tsa_and_order_lines(simulated):
     # the order-domain and time-domain readings of a steady simulation agree
     ml = gj.mesh_lines(r, harmonics=(1,))
     assert float(loss(r.sensor)) == pytest.approx(float(ml.harmonics[0, 0]), rel=0.05)
+
+
+def test_simulation_report_has_a_floor_far_below_the_mesh_harmonics(simulated):
+    from gearjax.cli import mesh_report
+
+    _, r = simulated  # 0.4 s: 2.5 Hz bins, enough for a floor within f_r/2 of each line
+    rep = mesh_report(r, {})
+    for st in ("stage1", "stage2"):
+        for i in ("1", "2"):
+            assert rep["harmonics"][st][i] > 100 * rep["noise_floor"]["harmonics"][st][i]
