@@ -15,6 +15,14 @@ from .bispectrum import msb_slice as msb_slice  # noqa: E402
 from .contact import contact_line_lengths as contact_line_lengths  # noqa: E402
 from .contact import flank_segments as flank_segments  # noqa: E402
 from .contact import pair_positions as pair_positions  # noqa: E402
+from .dynamics import friction_model as friction_model  # noqa: E402
+from .dynamics import mean_friction_coefficient as mean_friction_coefficient  # noqa: E402
+from .experiments import breakage_sweep as breakage_sweep  # noqa: E402
+from .experiments import wear_sweep as wear_sweep  # noqa: E402
+from .faults import ToothBreakage as ToothBreakage  # noqa: E402
+from .faults import mesh_stiffness_curve as mesh_stiffness_curve  # noqa: E402
+from .faults import with_breakage as with_breakage  # noqa: E402
+from .faults import with_wear as with_wear  # noqa: E402
 from .friction import ConstantFriction as ConstantFriction  # noqa: E402
 from .friction import NoFriction as NoFriction  # noqa: E402
 from .friction import Oil as Oil  # noqa: E402
@@ -32,6 +40,9 @@ from .geometry import stage_geometry as stage_geometry  # noqa: E402
 from .io import GearboxFileError as GearboxFileError  # noqa: E402
 from .io import load_gearbox as load_gearbox  # noqa: E402
 from .io import thesis_gearbox as thesis_gearbox  # noqa: E402
+from .modal import frf as frf  # noqa: E402
+from .modal import linearize as linearize  # noqa: E402
+from .modal import modes as modes  # noqa: E402
 from .recording import Recording as Recording  # noqa: E402
 from .recording import RecordingError as RecordingError  # noqa: E402
 from .recording import load_recording as load_recording  # noqa: E402

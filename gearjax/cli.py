@@ -1,4 +1,4 @@
-"""Command line: `gearjax geometry`, `gearjax simulate`, `gearjax spectrum`."""
+"""Command line: `gearjax geometry`, `gearjax simulate`, `gearjax spectrum`, `gearjax modes`."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def geometry_report(gearbox) -> dict:
 
 
 def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: dict, units: str,
-                 with_floor: bool = True) -> dict:
+                 with_floor: bool = True, sideband_shaft_hz=None) -> dict:
     """The JSON layout shared by `gearjax simulate` and `gearjax spectrum`: harmonic and
     first-order sideband amplitudes of each stage, and the noise floor next to each line
     (`gearjax.spectrum.MeshLines`, one sideband order; null when `with_floor` is False)."""
@@ -60,6 +60,8 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
         "operating_point": operating_point,
         "mesh_frequency_hz": [float(f) for f in np.asarray(mesh_frequency_hz)],
         "shaft_frequency_hz": [float(f) for f in np.asarray(shaft_frequency_hz)],
+        "sideband_shaft_hz": [float(f) for f in np.asarray(
+            shaft_frequency_hz if sideband_shaft_hz is None else sideband_shaft_hz)][:S],
         "harmonics": h,
         "sidebands": sb,
         "noise_floor": {"harmonics": h_f, "sidebands": sb_f},
@@ -67,29 +69,38 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
     }
 
 
-def mesh_report(response, op_human: dict) -> dict:
-    """Mesh-harmonic and sideband amplitudes in the `gearjax simulate --json` layout."""
+def mesh_report(response, op_human: dict, sideband_shafts=(0, 1)) -> dict:
+    """Mesh-harmonic and sideband amplitudes in the `gearjax simulate --json` layout;
+    sidebands at the shafts `sideband_shafts` (see `spectrum.mesh_lines`)."""
     from .spectrum import mesh_lines
 
+    kw = dict(harmonics=(1, 2, 3), sidebands=(1,), sideband_shafts=sideband_shafts)
     try:
-        lines, with_floor = mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), floor=True), True
+        lines, with_floor = mesh_lines(response, floor=True, **kw), True
     except ValueError as e:  # a record too short to resolve the bins beside a line
         print(f"gearjax: no noise floor: {e}", file=sys.stderr)
-        lines, with_floor = mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), floor=False), False
-    return lines_report(lines, response.mesh_frequency, response.shaft_frequency, op_human, "m/s^2", with_floor)
+        lines, with_floor = mesh_lines(response, floor=False, **kw), False
+    fr = np.asarray(response.shaft_frequency)[list(sideband_shafts)]
+    return lines_report(lines, response.mesh_frequency, response.shaft_frequency, op_human, "m/s^2", with_floor, fr)
 
 
 def print_lines(rep: dict, what: str):
     for j, key in enumerate(rep["harmonics"]):
         fm = rep["mesh_frequency_hz"][j]
-        print(f"stage {j + 1}: f_m = {fm:.2f} Hz   amplitudes of {what} ({rep['units']}), noise floor in brackets")
+        print(f"stage {j + 1}: f_m = {fm:.2f} Hz, sidebands at +- {rep['sideband_shaft_hz'][j]:.3f} Hz   amplitudes of "
+              f"{what} ({rep['units']}), noise floor in brackets")
         for i, a in rep["harmonics"][key].items():
             sb = rep["sidebands"][key][i]
             nf = rep["noise_floor"]
-            fl = nf["harmonics"][key][i] if nf["harmonics"] else math.nan
-            sfl = nf["sidebands"][key][i] if nf["sidebands"] else {"lower": math.nan, "upper": math.nan}
-            print(f"  {i}x f_m: {a:10.4g} [{fl:9.3g}]   lower sideband {sb['lower']:10.4g} [{sfl['lower']:9.3g}]"
-                  f"   upper sideband {sb['upper']:10.4g} [{sfl['upper']:9.3g}]")
+
+            def fmt(key2, side=None, key=key, i=i, nf=nf):
+                if nf[key2] is None:
+                    return "      n/a"
+                v = nf[key2][key][i]
+                return f"{(v if side is None else v[side]):9.3g}"
+
+            print(f"  {i}x f_m: {a:10.4g} [{fmt('harmonics')}]   lower sideband {sb['lower']:10.4g} "
+                  f"[{fmt('sidebands', 'lower')}]   upper sideband {sb['upper']:10.4g} [{fmt('sidebands', 'upper')}]")
 
 
 def cmd_geometry(args):
@@ -107,8 +118,9 @@ def cmd_geometry(args):
 def cmd_simulate(args):
     import equinox as eqx
 
+    from .dynamics import friction_model
+    from .faults import parse_breakage, with_breakage, with_wear
     from .gearbox import OperatingPoint
-    from .io import make_friction
     from .simulate import SimulationError, simulate
 
     gb, op = _load(args)
@@ -118,13 +130,14 @@ def cmd_simulate(args):
     try:
         op = OperatingPoint.from_human(speed, load, temp)
         if args.wear_ratio is not None:
-            if not 0.0 <= args.wear_ratio < 1.0:
-                raise ValueError(f"--wear-ratio = {args.wear_ratio} must be in [0, 1) (fraction of L_CD)")
-            j = args.wear_stage - 1
-            depth = args.wear_ratio * float(gb.stages[j].geometry().L_CD)
-            gb = eqx.tree_at(lambda g: g.stages[j].wear_depth, gb, depth)
+            gb = with_wear(gb, args.wear_ratio, args.wear_stage, args.wear_gear)
+        if args.breakage is not None:
+            br, stage = parse_breakage(args.breakage)
+            gb = with_breakage(gb, br, stage)
         if args.friction is not None:
-            gb = eqx.tree_at(lambda g: g.friction, gb, make_friction(args.friction))
+            gb = eqx.tree_at(lambda g: g.friction, gb, friction_model(args.friction, gb, op))
+            if args.friction == "constant":
+                print(f"gearjax: constant friction mu = {float(gb.friction.mu):.4f} (mean of EHL)", file=sys.stderr)
     except ValueError as e:
         sys.exit(f"gearjax: error: {e}")
     t0 = time.time()
@@ -134,7 +147,10 @@ def cmd_simulate(args):
         resp = simulate(gb, op, duration=args.duration, settle=args.settle, dt=args.dt, progress=not args.no_progress)
     except (SimulationError, ValueError) as e:
         sys.exit(f"gearjax: error: {e}")
-    rep = mesh_report(resp, {"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp})
+    shafts = [0, 1]
+    if args.breakage is not None and br.gear == "gear":
+        shafts[stage - 1] = stage  # gear 1 turns with shaft 1 (intermediate), gear 2 with shaft 2 (output)
+    rep = mesh_report(resp, {"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp}, tuple(shafts))
     print(f"gearjax: done in {time.time() - t0:.1f} s", file=sys.stderr)
     if args.json:
         print(json.dumps(rep, indent=2))
@@ -142,6 +158,21 @@ def cmd_simulate(args):
     print(f"operating point: {speed:g} rpm, {load:g} N m (output shaft), oil {temp:g} degC; "
           f"shaft frequencies {', '.join(f'{f:.3f}' for f in rep['shaft_frequency_hz'])} Hz")
     print_lines(rep, "the sensor signal")
+
+
+def cmd_modes(args):
+    from .modal import modes_report
+
+    gb, op = _load(args)
+    rep = modes_report(gb, op)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return
+    print("linear model at the mean mesh stiffness, no friction (thesis 5.10.1)")
+    print(f"{'mode':>4} {'f (Hz)':>10} {'damping':>8}  dominant DOFs (kinetic-energy fraction)")
+    for k, m in enumerate(rep["modes"]):
+        dofs = ", ".join(f"{d['dof']} {d['energy_fraction']:.2f}" for d in m["dominant_dofs"])
+        print(f"{k + 1:4d} {m['frequency_hz']:10.2f} {m['damping_ratio']:8.3f}  {dofs}")
 
 
 def _ratio(text: str) -> float:
@@ -277,14 +308,24 @@ def main(argv=None):
     p.add_argument("--load-nm", type=float, help="load torque on the output shaft (N m; default from the file, 316)")
     p.add_argument("--oil-temp-c", type=float, help="oil temperature (degC; default from the file, 60)")
     p.add_argument("--wear-ratio", type=float, help="uniform wear depth as a fraction of L_CD (thesis: 0-0.10)")
-    p.add_argument("--wear-stage", type=int, choices=(1, 2), default=1, help="stage whose pinion is worn (default 1)")
-    p.add_argument("--friction", choices=("none", "constant", "ehl"), help="friction model (default from the file: ehl)")
+    p.add_argument("--wear-stage", type=int, choices=(1, 2), default=1, help="worn stage (default 1)")
+    p.add_argument("--wear-gear", choices=("pinion", "gear"), default="pinion",
+                   help="worn gear of that stage (default pinion: removes the start of the path of contact)")
+    p.add_argument("--breakage", metavar="MODE:SEVERITY[:GEAR[:TOOTH]]",
+                   help="one broken tooth: MODE rectangular|triangular|slice, SEVERITY fraction in [0, 1) "
+                   "(thesis 0.2, 0.4), GEAR p1|g1|p2|g2 (default p1), TOOTH index (default 0)")
+    p.add_argument("--friction", choices=("none", "constant", "ehl"),
+                   help="friction model (default from the file: ehl); constant = the mean EHL coefficient")
     p.add_argument("--duration", type=float, default=1.0, help="analysed steady-state duration (s, default 1)")
     p.add_argument("--settle", type=float, default=0.3, help="discarded start-up time (s, default 0.3)")
     p.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("modes", help="natural frequencies, damping ratios and dominant DOFs of the linear model")
+    p.add_argument("--config", help="gearbox TOML file (default: the embedded thesis gearbox)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_modes)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
                        description="Mesh lines of one channel of a recording (text/csv, .zip, .npy, .npz, .mat; "
                        "see gearjax.recording), in the layout of `gearjax simulate --json`. With a tachometer the "

@@ -21,6 +21,17 @@ GAUSS_X = np.array([-1.0, 1.0]) / np.sqrt(3.0)
 GAUSS_W = np.array([1.0, 1.0])
 
 
+class Keep(NamedTuple):
+    """The part of each pair's contact line that still has material (tooth breakage,
+    `gearjax.faults`): helical pairs keep the transverse positions u with
+    `alpha + beta u >= 0` (a half-line, so the kept part of a segment is one interval);
+    spur pairs keep the fraction `spur_fraction` of the face width. Shapes (n,)."""
+
+    alpha: Float[Array, " n"]
+    beta: Float[Array, " n"]
+    spur_fraction: Float[Array, " n"]
+
+
 class Segments(NamedTuple):
     """Contact-line segments of the n pairs on a transverse interval [a1, a2].
 
@@ -44,53 +55,76 @@ def overlap(s, a1, a2, B):
     return jnp.maximum(0.0, jnp.minimum(jnp.minimum(s - a1, a2 - a1), jnp.minimum(B, a2 + B - s)))
 
 
-def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool) -> Segments:
+def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None = None) -> Segments:
     """Segments of each pair's contact line inside the transverse interval [a1, a2].
 
     Helical: transverse span `lo = max(DL - B, a1)`, `hi = min(DL, a2)`, length
     `(hi - lo)/sin(beta_b)` (zero if empty). Spur (`spur=True`, beta = 0): the contact
     line is the whole face width `b` at `u = DL` when `a1 <= DL < a2`; no division by sin(0).
+    `keep` removes the broken part of a tooth (see `Keep`).
     """
     w = jnp.asarray(GAUSS_W / 2.0)
     if spur:
         inside = (DL >= a1) & (DL < a2)
         length = jnp.where(inside, b, 0.0)
+        if keep is not None:
+            length = length * keep.spur_fraction
         u = jnp.broadcast_to(DL[:, None], DL.shape + (GAUSS_X.size,))
         return Segments(length, u, w)
     lo = jnp.maximum(DL - B, a1)
     hi = jnp.minimum(DL, a2)
+    if keep is not None:
+        u0 = -keep.alpha / jnp.where(keep.beta == 0, 1.0, keep.beta)
+        lo = jnp.where(keep.beta > 0, jnp.maximum(lo, u0), lo)
+        hi = jnp.where(keep.beta < 0, jnp.minimum(hi, u0), hi)
+        hi = jnp.where((keep.beta == 0) & (keep.alpha < 0), lo, hi)
     span = jnp.maximum(hi - lo, 0.0)
     mid = 0.5 * (lo + hi)
     u = mid[:, None] + 0.5 * span[:, None] * jnp.asarray(GAUSS_X)[None, :]
     return Segments(span / sin_beta_b, u, w)
 
 
-def contact_line_lengths(DL, geom, wear_depth, spur: bool, b) -> Float[Array, " n"]:
+def active_interval(geom, wear_depth, wear_depth_gear=0.0):
+    """Transverse interval of the path of contact that still carries load, `[delta_p,
+    L_CD - delta_g]` (m). Uniform wear of the pinion removes the first delta_p of the path
+    (its dedendum meets the gear tip there, thesis Eq 6.1-6.2); wear of the gear removes
+    the last delta_g (the gear's dedendum meets the pinion tip at the end of the path)."""
+    return wear_depth, geom.L_CD - wear_depth_gear
+
+
+def contact_line_lengths(DL, geom, wear_depth, spur: bool, b, wear_depth_gear=0.0, keep: Keep | None = None
+                         ) -> Float[Array, " n"]:
     """Contact-line length of each pair, `L_i = ov(DL_i; delta, L_CD)/sin(beta_b)` (m).
 
-    Thesis Eq 5.22-5.23 and 6.2 in the corrected form of PHYSICS.md section 2.
+    Thesis Eq 5.22-5.23 and 6.2 in the corrected form of PHYSICS.md section 2, with the
+    active interval of `active_interval` and the broken part removed by `keep`.
     """
-    return contact_segments(DL, wear_depth, geom.L_CD, geom.B, jnp.sin(geom.beta_b), b, spur).length
+    a1, a2 = active_interval(geom, wear_depth, wear_depth_gear)
+    return contact_segments(DL, a1, a2, geom.B, jnp.sin(geom.beta_b), b, spur, keep).length
 
 
-def flank_segments(DL, geom, wear_depth, spur: bool, b) -> tuple[Segments, Segments]:
+def flank_segments(DL, geom, wear_depth, spur: bool, b, wear_depth_gear=0.0, keep: Keep | None = None
+                   ) -> tuple[Segments, Segments]:
     """Approach (C..P, left of the pitch line) and recess (P..D) segments of every pair.
 
-    With wear deeper than L_CP the approach flank is fully worn: its interval is empty.
+    With wear deeper than L_CP the approach flank is fully worn: its interval is empty
+    (likewise the recess flank for gear wear beyond L_PD).
     Friction arms at a transverse position u: `rho_p = L_AC + u`, `rho_g = L_AB - L_AC - u`.
     """
     sbb = jnp.sin(geom.beta_b)
-    split = jnp.maximum(geom.L_CP, wear_depth)
-    left = contact_segments(DL, wear_depth, split, geom.B, sbb, b, spur)
-    right = contact_segments(DL, split, geom.L_CD, geom.B, sbb, b, spur)
+    a1, a2 = active_interval(geom, wear_depth, wear_depth_gear)
+    split = jnp.clip(geom.L_CP, a1, a2)
+    left = contact_segments(DL, a1, split, geom.B, sbb, b, spur, keep)
+    right = contact_segments(DL, split, a2, geom.B, sbb, b, spur, keep)
     return left, right
 
 
-def mean_contact_length(geom, wear_depth, b, spur: bool):
-    """Mean of `L_sum` over a mesh period: `(L_CD - delta)/p_bt * b / cos(beta_b)` (m).
+def mean_contact_length(geom, wear_depth, b, spur: bool, wear_depth_gear=0.0):
+    """Mean of `L_sum` over a mesh period: `(L_CD - delta_p - delta_g)/p_bt * b / cos(beta_b)` (m).
 
     Each pair sweeps the active interval once per n base pitches; the time average of
     its length is (active length x face-width length) / (n p_bt); summed over n pairs.
+    (A broken tooth lowers the mean over a revolution by at most 1/z; not included.)
     """
-    active = geom.L_CD - wear_depth
+    active = geom.L_CD - wear_depth - wear_depth_gear
     return active / geom.p_bt * b / jnp.cos(geom.beta_b) if not spur else active / geom.p_bt * b

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from .contact import contact_line_lengths, flank_segments, mean_contact_length, pair_positions
+from .faults import effective_roughness, stage_keep
 from .friction import NoFriction, effective_modulus, friction_loads
 from .geometry import stage_geometry
 from .stiffness import equivalent_mass, mesh_damping
@@ -56,7 +57,7 @@ def build_model(gearbox, op) -> Model:
     mass = jnp.concatenate([inertias, jnp.repeat(masses, 3)])
     l_mean, c_mesh, e_eff = [], [], []
     for s, g in zip(gearbox.stages, geoms):
-        lm = mean_contact_length(g, s.wear_depth, s.b, s.spur)
+        lm = mean_contact_length(g, s.wear_depth, s.b, s.spur, s.wear_depth_gear)
         m_e = equivalent_mass(g.r_bp, g.r_bg, s.inertia_p, s.inertia_g)
         l_mean.append(lm)
         c_mesh.append(mesh_damping(s.damping_ratio, s.stiffness_density * lm, m_e))
@@ -99,7 +100,8 @@ def stage_state(model: Model, j: int, t, q, v, friction=None) -> StageState:
     defl, defl_dot = lam(q), lam(v)
     s_along = g.r_bp * (model.omega_nom[ip] * t + q[ip])
     DL = pair_positions(s_along, g.p_bt, s.n_pairs, s.mesh_phase)
-    l_sum = jnp.sum(contact_line_lengths(DL, g, s.wear_depth, s.spur, s.b))
+    keep = stage_keep(s, g, s_along, DL)
+    l_sum = jnp.sum(contact_line_lengths(DL, g, s.wear_depth, s.spur, s.b, s.wear_depth_gear, keep))
     K = gb.mesh_stiffness.stiffness(s.stiffness_density, l_sum, model.l_mean[j])
     F = K * defl + model.c_mesh[j] * defl_dot
     friction = gb.friction if friction is None else friction
@@ -107,11 +109,11 @@ def stage_state(model: Model, j: int, t, q, v, friction=None) -> StageState:
         zero = jnp.zeros(())
         ff = tp = tg = pw = zero
     else:
-        segs = flank_segments(DL, g, s.wear_depth, s.spur, s.b)
+        segs = flank_segments(DL, g, s.wear_depth, s.spur, s.b, s.wear_depth_gear, keep)
         wp = model.omega_nom[ip] + v[ip]
         wg = model.omega_nom[ig] + v[ig]
         ff, tp, tg, pw = friction_loads(friction, segs, g, wp, wg, F / jnp.cos(g.beta_b), l_sum,
-                                        model.e_eff[j], model.eta0, s.roughness)
+                                        model.e_eff[j], model.eta0, effective_roughness(s, g))
     return StageState(defl, l_sum, K, F, ff, tp, tg, pw)
 
 
@@ -191,6 +193,62 @@ def static_equilibrium(model: Model):
     return jnp.concatenate([jnp.zeros(1), q_red])
 
 
+def mean_friction_coefficient(gearbox, op, n_points: int = 64):
+    """Mean EHL friction coefficient, the thesis's constant-friction value (5.11.2: "the
+    constant friction coefficient is defined as the mean value of EHL").
+
+    |mu| of `XuKahramanEHL` at the Gauss points of the loaded contact lines, weighted by
+    contact length, over one mesh period of each stage (`n_points` instants), at the
+    nominal speeds, the static mean mesh force and the oil temperature of `op`.
+    **Returns:** `(mean over both stages, (stage 1 mean, stage 2 mean))`.
+    """
+    import jax
+
+    from .friction import XuKahramanEHL, contact_kinematics, xu_kahraman_mu
+    from .stiffness import MeanStiffness
+
+    model = build_model(gearbox, op)
+    q0 = static_equilibrium(model)
+    lin = model._replace(gearbox=_with_mean_stiffness(gearbox, MeanStiffness()))
+    ehl = XuKahramanEHL()
+    sums = []
+    for j in range(2):
+        s, g = gearbox.stages[j], model.geoms[j]
+        ip, ig = (ROT["p1"], ROT["g1"]) if j == 0 else (ROT["p2"], ROT["g2"])
+        F_n = stage_state(lin, j, 0.0, q0, jnp.zeros(N_DOF), NoFriction()).force / jnp.cos(g.beta_b)
+
+        def at(s_along, s=s, g=g, j=j, ip=ip, ig=ig, F_n=F_n):
+            DL = pair_positions(s_along, g.p_bt, s.n_pairs, s.mesh_phase)
+            keep = stage_keep(s, g, s_along, DL)
+            segs = flank_segments(DL, g, s.wear_depth, s.spur, s.b, s.wear_depth_gear, keep)
+            length = jnp.concatenate([sg.length for sg in segs])
+            u = jnp.concatenate([sg.u for sg in segs])
+            w = F_n / jnp.maximum(jnp.sum(length), 1e-9)
+            kin = contact_kinematics(u, g, model.omega_nom[ip], model.omega_nom[ig], w, model.e_eff[j])
+            mu = xu_kahraman_mu(kin.p_hertz, kin.srr, kin.v_e, model.eta0, kin.radius, effective_roughness(s, g))
+            q = length[:, None] * segs[0].weight[None, :]
+            return jnp.sum(jnp.abs(mu) * jnp.tanh(jnp.abs(kin.v_s) / ehl.v_eps) * q), jnp.sum(q)
+
+        num, den = jax.vmap(at)(jnp.arange(n_points) * g.p_bt / n_points)
+        sums.append((jnp.sum(num), jnp.sum(den)))
+    per_stage = tuple(n / d for n, d in sums)
+    return sum(n for n, _ in sums) / sum(d for _, d in sums), per_stage
+
+
+def friction_model(name: str, gearbox, op):
+    """Friction model by name for side-by-side runs (thesis 5.11.2): "none", "constant"
+    (Coulomb with the mean EHL coefficient at `op`, `mean_friction_coefficient`) or "ehl"."""
+    from .friction import ConstantFriction, XuKahramanEHL
+
+    if name == "none":
+        return NoFriction()
+    if name == "constant":
+        return ConstantFriction(mu=float(mean_friction_coefficient(gearbox, op)[0]))
+    if name == "ehl":
+        return XuKahramanEHL()
+    raise ValueError(f"friction = {name!r} is not known; choose 'none', 'constant' or 'ehl'")
+
+
 def _with_mean_stiffness(gearbox, stiffness_model):
     import equinox as eqx
 
@@ -198,4 +256,4 @@ def _with_mean_stiffness(gearbox, stiffness_model):
 
 
 __all__ = ["Model", "build_model", "generalized_forces", "vector_field", "total_energy",
-           "static_equilibrium", "stage_state", "N_STATE", "N_DOF"]
+           "static_equilibrium", "stage_state", "mean_friction_coefficient", "N_STATE", "N_DOF"]

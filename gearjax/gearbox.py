@@ -41,7 +41,11 @@ class GearStage(eqx.Module):
     handed, -1 left handed (static; flips the axial force only); `mass_p`, `mass_g` (kg);
     `inertia_p`, `inertia_g` (kg m^2; default solid disks `m r^2/2` at the reference
     radius); `stiffness_density` k_l (N/m^2 per unit contact-line length);
-    `damping_ratio` mesh damping ratio xi; `wear_depth` uniform wear depth delta (m);
+    `damping_ratio` mesh damping ratio xi; `wear_depth` uniform wear depth delta of the
+    pinion (m; removes the first delta of the path of contact), `wear_depth_gear` of the
+    gear (m; removes the last delta_g); `roughness_wear_gain` g in `S = S0 (1 + g r_delta)`
+    (`faults.effective_roughness`; default 10, ASSUMED); `breakage` a
+    `faults.ToothBreakage` or None;
     `mesh_phase` transverse offset phi_0 of pair 1 (m); `young_modulus` (Pa),
     `poisson_ratio`; `roughness` composite rms surface roughness S (m);
     `bore_radius_p`, `bore_radius_g` (m, for the fillet-foundation estimator; default 0.3 of
@@ -67,6 +71,9 @@ class GearStage(eqx.Module):
     stiffness_density: float
     damping_ratio: float
     wear_depth: float
+    wear_depth_gear: float
+    roughness_wear_gain: float
+    breakage: object
     mesh_phase: float
     young_modulus: float
     poisson_ratio: float
@@ -79,7 +86,8 @@ class GearStage(eqx.Module):
 
     def __init__(self, z_p, z_g, m_n, beta, b, mass_p, mass_g, *, alpha_n=math.radians(20.0),
                  x_p=0.0, x_g=0.0, h_a=1.0, r_a_p=None, r_a_g=None, inertia_p=None, inertia_g=None,
-                 stiffness_density=1.1e10, damping_ratio=0.05, wear_depth=0.0, mesh_phase=0.0,
+                 stiffness_density=1.1e10, damping_ratio=0.05, wear_depth=0.0, wear_depth_gear=0.0,
+                 roughness_wear_gain=10.0, breakage=None, mesh_phase=0.0,
                  young_modulus=206e9, poisson_ratio=0.3, roughness=0.07e-6, bore_radius_p=None,
                  bore_radius_g=None, hand=1, n_pairs=None, name="stage"):
         for nm, z in (("z_p", z_p), ("z_g", z_g)):
@@ -104,6 +112,8 @@ class GearStage(eqx.Module):
             V.positive(f"{name}.stiffness_density", stiffness_density, "N/m^2")
             V.in_range(f"{name}.damping_ratio", damping_ratio, 0.0, 2.0)
             V.in_range(f"{name}.wear_depth", wear_depth, 0.0, 1.0, "m")
+            V.in_range(f"{name}.wear_depth_gear", wear_depth_gear, 0.0, 1.0, "m")
+            V.in_range(f"{name}.roughness_wear_gain", roughness_wear_gain, 0.0, 1e3)
             V.finite(f"{name}.x_p", x_p)
             V.finite(f"{name}.x_g", x_g)
             V.positive(f"{name}.h_a", h_a)
@@ -122,7 +132,12 @@ class GearStage(eqx.Module):
             V.positive(f"{name}.inertia_p", self.inertia_p, "kg m^2")
             V.positive(f"{name}.inertia_g", self.inertia_g, "kg m^2")
         self.stiffness_density, self.damping_ratio = stiffness_density, damping_ratio
-        self.wear_depth, self.mesh_phase = wear_depth, mesh_phase
+        from .faults import ToothBreakage
+
+        if breakage is not None and not isinstance(breakage, ToothBreakage):
+            raise ValueError(f"{name}.breakage = {breakage!r} must be a gearjax.faults.ToothBreakage or None")
+        self.wear_depth, self.wear_depth_gear, self.mesh_phase = wear_depth, wear_depth_gear, mesh_phase
+        self.roughness_wear_gain, self.breakage = roughness_wear_gain, breakage
         self.young_modulus, self.poisson_ratio, self.roughness = young_modulus, poisson_ratio, roughness
         self.bore_radius_p = 0.3 * r_p if bore_radius_p is None else bore_radius_p
         self.bore_radius_g = 0.3 * r_g if bore_radius_g is None else bore_radius_g
@@ -134,8 +149,9 @@ class GearStage(eqx.Module):
         self.n_pairs = int(n_pairs)
         if concrete:
             check_geometry(geom, self.n_pairs, name)
-            if float(wear_depth) >= float(geom.L_CD):
-                raise ValueError(f"{name}.wear_depth = {float(wear_depth) * 1e6:.4g} um must be below L_CD = {float(geom.L_CD) * 1e6:.4g} um")
+            if V.is_concrete(wear_depth_gear) and float(wear_depth) + float(wear_depth_gear) >= float(geom.L_CD):
+                raise ValueError(f"{name}.wear_depth + wear_depth_gear = {(float(wear_depth) + float(wear_depth_gear)) * 1e6:.4g}"
+                                 f" um must be below L_CD = {float(geom.L_CD) * 1e6:.4g} um")
 
     def geometry(self):
         """Derived geometry (`geometry.StageGeometry`)."""

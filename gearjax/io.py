@@ -35,7 +35,8 @@ STAGE_KEYS = {
     "inertia_pinion_kgm2": (False, "pos"), "inertia_gear_kgm2": (False, "pos"),
     "shaft_diameter_pinion_mm": (False, "pos"), "shaft_diameter_gear_mm": (False, "pos"),
     "stiffness_density_n_per_mm_um": (True, "stiff"), "mesh_damping_ratio": (False, "num"),
-    "wear_depth_um": (False, "num"), "mesh_phase_mm": (False, "num"),
+    "wear_depth_um": (False, "num"), "wear_depth_gear_um": (False, "num"), "roughness_wear_gain": (False, "num"),
+    "breakage": (False, "str"), "mesh_phase_mm": (False, "num"),
     "young_modulus_gpa": (False, "pos"), "poisson_ratio": (False, "num"), "roughness_um": (False, "num"),
     "pairs_tracked": (False, "int"),
 }
@@ -141,6 +142,8 @@ def gearbox_from_dict(data: dict, path: str = "<dict>") -> tuple[Gearbox, Operat
             inertia_p=st.get("inertia_pinion_kgm2"), inertia_g=st.get("inertia_gear_kgm2"),
             damping_ratio=float(st.get("mesh_damping_ratio", 0.05)),
             wear_depth=float(st.get("wear_depth_um", 0.0)) * 1e-6,
+            wear_depth_gear=float(st.get("wear_depth_gear_um", 0.0)) * 1e-6,
+            roughness_wear_gain=float(st.get("roughness_wear_gain", 10.0)),
             mesh_phase=float(st.get("mesh_phase_mm", 0.0)) * mm,
             young_modulus=float(st.get("young_modulus_gpa", 206.0)) * 1e9,
             poisson_ratio=float(st.get("poisson_ratio", 0.3)),
@@ -149,6 +152,19 @@ def gearbox_from_dict(data: dict, path: str = "<dict>") -> tuple[Gearbox, Operat
             bore_radius_g=st["shaft_diameter_gear_mm"] * mm / 2 if "shaft_diameter_gear_mm" in st else None,
             hand=1 if st["pinion_hand"] == "RH" else -1, n_pairs=st.get("pairs_tracked"),
         )
+        if "breakage" in st:  # "MODE:SEVERITY[:pinion|gear[:TOOTH]]"
+            from .faults import parse_breakage
+
+            parts = st["breakage"].split(":")
+            if len(parts) > 2:
+                if parts[2] not in ("pinion", "gear"):
+                    raise GearboxFileError(f"{path}: [{where}] breakage = {st['breakage']!r}: the gear must be "
+                                           "'pinion' or 'gear' (MODE:SEVERITY[:pinion|gear[:TOOTH]])")
+                parts[2] = ("p" if parts[2] == "pinion" else "g") + str(i + 1)
+            try:
+                kw["breakage"] = parse_breakage(":".join(parts))[0]
+            except ValueError as e:
+                raise GearboxFileError(f"{path}: [{where}] {e}") from None
         args = (st["teeth_pinion"], st["teeth_gear"], st["normal_module_mm"] * mm,
                 math.radians(st["helix_angle_deg"]), st["face_width_mm"] * mm,
                 float(st["mass_pinion_kg"]), float(st["mass_gear_kg"]))

@@ -209,13 +209,16 @@ def mesh_line_amplitudes(x, fs, mesh_frequency, shaft_frequency, harmonics=(1, 2
 
 
 def mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), signal=None, nperseg=None, overlap: float = 0.5,
-               floor: bool = False) -> MeshLines:
+               floor: bool = False, sideband_shafts=(0, 1)) -> MeshLines:
     """`mesh_line_amplitudes` of a simulation: the signal is `signal` (default
     `response.sensor`), the lines those of `response.mesh_frequency`, with sidebands of
-    each stage's pinion shaft (`response.shaft_frequency[:2]`)."""
+    the shafts `sideband_shafts` (indices into `response.shaft_frequency`: 0 input,
+    1 intermediate, 2 output; default each stage's pinion shaft, (0, 1); a fault on gear 1
+    modulates at shaft 1, on gear 2 at shaft 2)."""
     x = response.sensor if signal is None else signal
-    return mesh_line_amplitudes(x, response.fs, response.mesh_frequency, response.shaft_frequency[:2],
-                                harmonics, sidebands, nperseg, overlap, floor)
+    fr = jnp.stack([response.shaft_frequency[k] for k in sideband_shafts])
+    return mesh_line_amplitudes(x, response.fs, response.mesh_frequency, fr, harmonics, sidebands, nperseg, overlap,
+                                floor)
 
 
 def rms(x):

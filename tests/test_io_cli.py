@@ -108,5 +108,5 @@ def test_cli_simulate_json(capsys):
 def test_cli_simulate_bad_input():
     with pytest.raises(SystemExit, match="speed_rpm = -3"):
         main(["simulate", "--speed-rpm", "-3"])
-    with pytest.raises(SystemExit, match="wear-ratio"):
+    with pytest.raises(SystemExit, match="wear ratio = 1.5 is out of range"):
         main(["simulate", "--wear-ratio", "1.5"])
