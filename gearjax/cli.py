@@ -119,7 +119,7 @@ def cmd_simulate(args):
     import equinox as eqx
 
     from .dynamics import friction_model
-    from .faults import parse_breakage, with_breakage, with_wear
+    from .faults import parse_breakage, sideband_shafts, with_breakage, with_wear
     from .gearbox import OperatingPoint
     from .simulate import SimulationError, simulate
 
@@ -147,10 +147,8 @@ def cmd_simulate(args):
         resp = simulate(gb, op, duration=args.duration, settle=args.settle, dt=args.dt, progress=not args.no_progress)
     except (SimulationError, ValueError) as e:
         sys.exit(f"gearjax: error: {e}")
-    shafts = [0, 1]
-    if args.breakage is not None and br.gear == "gear":
-        shafts[stage - 1] = stage  # gear 1 turns with shaft 1 (intermediate), gear 2 with shaft 2 (output)
-    rep = mesh_report(resp, {"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp}, tuple(shafts))
+    shafts = sideband_shafts(br.gear, stage) if args.breakage is not None else sideband_shafts()
+    rep = mesh_report(resp, {"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp}, shafts)
     print(f"gearjax: done in {time.time() - t0:.1f} s", file=sys.stderr)
     if args.json:
         print(json.dumps(rep, indent=2))

@@ -11,7 +11,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .faults import ToothBreakage, with_breakage, with_wear
+from .faults import ToothBreakage, sideband_shafts, with_breakage, with_wear
 from .simulate import simulate
 from .spectrum import mesh_lines
 
@@ -42,14 +42,12 @@ def breakage_sweep(gearbox, op, severities, mode: str = "rectangular", stage: in
     on `gear` of `stage`; the sidebands of the broken stage are read at the broken gear's
     shaft (once-per-revolution modulation), the other stage's at its pinion shaft."""
     sev = jnp.asarray(severities, dtype=float)
-    shafts = [0, 1]
-    if gear == "gear":
-        shafts[stage - 1] = stage
+    shafts = sideband_shafts(gear, stage)
 
     @eqx.filter_jit
     def run(ss):
         return jax.vmap(lambda s: _lines(with_breakage(gearbox, ToothBreakage(s, mode, gear, tooth), stage), op,
-                                         duration, settle, dt, harmonics, tuple(shafts)))(ss)
+                                         duration, settle, dt, harmonics, shafts))(ss)
 
     return run(sev)
 

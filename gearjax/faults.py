@@ -200,3 +200,13 @@ def parse_breakage(text: str) -> tuple[ToothBreakage, int]:
         raise ValueError(f"breakage {text!r}: SEVERITY must be a number in [0, 1) and TOOTH an integer") from None
     stage, which = GEAR_NAMES[gear]
     return ToothBreakage(severity, mode, which, tooth), stage + 1
+
+
+def sideband_shafts(gear: str | None = None, stage: int = 1) -> tuple:
+    """Shafts (indices into `Response.shaft_frequency`) whose sidebands to read for each
+    stage: the pinion shafts (0, 1), except that a fault on the gear of `stage` modulates
+    at that gear's shaft (gear 1 turns with shaft 1, gear 2 with shaft 2)."""
+    shafts = [0, 1]
+    if gear == "gear":
+        shafts[stage - 1] = stage
+    return tuple(shafts)
