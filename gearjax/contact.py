@@ -16,9 +16,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-# 2-point Gauss-Legendre rule on [-1, 1] (exact for cubics; PHYSICS.md 4 asks for 2-3)
-GAUSS_X = np.array([-1.0, 1.0]) / np.sqrt(3.0)
-GAUSS_W = np.array([1.0, 1.0])
+
+
+def gauss_rule(n: int):
+    """n-point Gauss-Legendre nodes on [-1, 1] and weights summing to 1 (NumPy constants)."""
+    if not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n_gauss = {n!r} is not allowed: it must be an integer >= 1")
+    x, w = np.polynomial.legendre.leggauss(int(n))
+    return x, w / 2.0
 
 
 class Keep(NamedTuple):
@@ -55,21 +60,23 @@ def overlap(s, a1, a2, B):
     return jnp.maximum(0.0, jnp.minimum(jnp.minimum(s - a1, a2 - a1), jnp.minimum(B, a2 + B - s)))
 
 
-def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None = None) -> Segments:
+def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None = None, n_gauss: int = 2
+                     ) -> Segments:
     """Segments of each pair's contact line inside the transverse interval [a1, a2].
 
     Helical: transverse span `lo = max(DL - B, a1)`, `hi = min(DL, a2)`, length
     `(hi - lo)/sin(beta_b)` (zero if empty). Spur (`spur=True`, beta = 0): the contact
     line is the whole face width `b` at `u = DL` when `a1 <= DL < a2`; no division by sin(0).
-    `keep` removes the broken part of a tooth (see `Keep`).
+    `keep` removes the broken part of a tooth (see `Keep`); `n_gauss` points per segment.
     """
-    w = jnp.asarray(GAUSS_W / 2.0)
+    gx, gw = gauss_rule(n_gauss)
+    w = jnp.asarray(gw)
     if spur:
         inside = (DL >= a1) & (DL < a2)
         length = jnp.where(inside, b, 0.0)
         if keep is not None:
             length = length * keep.spur_fraction
-        u = jnp.broadcast_to(DL[:, None], DL.shape + (GAUSS_X.size,))
+        u = jnp.broadcast_to(DL[:, None], DL.shape + (gx.size,))
         return Segments(length, u, w)
     lo = jnp.maximum(DL - B, a1)
     hi = jnp.minimum(DL, a2)
@@ -80,7 +87,7 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
         hi = jnp.where((keep.beta == 0) & (keep.alpha < 0), lo, hi)
     span = jnp.maximum(hi - lo, 0.0)
     mid = 0.5 * (lo + hi)
-    u = mid[:, None] + 0.5 * span[:, None] * jnp.asarray(GAUSS_X)[None, :]
+    u = mid[:, None] + 0.5 * span[:, None] * jnp.asarray(gx)[None, :]
     return Segments(span / sin_beta_b, u, w)
 
 
@@ -103,8 +110,8 @@ def contact_line_lengths(DL, geom, wear_depth, spur: bool, b, wear_depth_gear=0.
     return contact_segments(DL, a1, a2, geom.B, jnp.sin(geom.beta_b), b, spur, keep).length
 
 
-def flank_segments(DL, geom, wear_depth, spur: bool, b, wear_depth_gear=0.0, keep: Keep | None = None
-                   ) -> tuple[Segments, Segments]:
+def flank_segments(DL, geom, wear_depth, spur: bool, b, wear_depth_gear=0.0, keep: Keep | None = None,
+                   n_gauss: int = 2) -> tuple[Segments, Segments]:
     """Approach (C..P, left of the pitch line) and recess (P..D) segments of every pair.
 
     With wear deeper than L_CP the approach flank is fully worn: its interval is empty
@@ -114,8 +121,8 @@ def flank_segments(DL, geom, wear_depth, spur: bool, b, wear_depth_gear=0.0, kee
     sbb = jnp.sin(geom.beta_b)
     a1, a2 = active_interval(geom, wear_depth, wear_depth_gear)
     split = jnp.clip(geom.L_CP, a1, a2)
-    left = contact_segments(DL, a1, split, geom.B, sbb, b, spur, keep)
-    right = contact_segments(DL, split, a2, geom.B, sbb, b, spur, keep)
+    left = contact_segments(DL, a1, split, geom.B, sbb, b, spur, keep, n_gauss)
+    right = contact_segments(DL, split, a2, geom.B, sbb, b, spur, keep, n_gauss)
     return left, right
 
 

@@ -109,7 +109,7 @@ def stage_state(model: Model, j: int, t, q, v, friction=None) -> StageState:
         zero = jnp.zeros(())
         ff = tp = tg = pw = zero
     else:
-        segs = flank_segments(DL, g, s.wear_depth, s.spur, s.b, s.wear_depth_gear, keep)
+        segs = flank_segments(DL, g, s.wear_depth, s.spur, s.b, s.wear_depth_gear, keep, friction.n_gauss)
         wp = model.omega_nom[ip] + v[ip]
         wg = model.omega_nom[ig] + v[ig]
         ff, tp, tg, pw = friction_loads(friction, segs, g, wp, wg, F / jnp.cos(g.beta_b), l_sum,

@@ -122,7 +122,15 @@ def xu_kahraman_mu(p_hertz, srr, v_e, eta0, radius, roughness):
 class AbstractFrictionModel(eqx.Module):
     """Friction coefficient magnitude mu >= 0 at the contact points. The direction is
     `tanh(V_s / v_eps)` (smoothed sign of the sliding speed), so friction always opposes
-    sliding and the friction power is dissipative."""
+    sliding and the friction power is dissipative.
+
+    `n_gauss` (static) Gauss points integrate the friction along each contact segment
+    (approach and recess flank of each pair). Default 4: the EHL coefficient peaks
+    sharply near the pitch point and near the base circle of the 13-tooth pinion, so
+    2 points put the stage-2 2x mesh harmonic 13 % off the converged (8-point) value,
+    3 points 3.3 %, 4 points 1.1 %, 6 points 0.4 % (all 1x-3x harmonics of both stages,
+    thesis gearbox, 1 s; benchmarks/README.md). Cost per RK4 step: 27 / 40 / 52 us for
+    2 / 4 / 6 points on the 2-core development machine."""
 
     v_eps: eqx.AbstractVar[float]
 
@@ -134,6 +142,7 @@ class NoFriction(AbstractFrictionModel):
     """Friction-free contact (thesis 5.11.2)."""
 
     v_eps: float = 0.01
+    n_gauss: int = eqx.field(static=True, default=4)
 
     def coefficient(self, kin, eta0, roughness):
         return jnp.zeros_like(kin.v_s)
@@ -145,6 +154,7 @@ class ConstantFriction(AbstractFrictionModel):
 
     mu: float = 0.04
     v_eps: float = 0.01
+    n_gauss: int = eqx.field(static=True, default=4)
 
     def coefficient(self, kin, eta0, roughness):
         return jnp.full_like(kin.v_s, self.mu)
@@ -154,6 +164,7 @@ class XuKahramanEHL(AbstractFrictionModel):
     """EHL friction coefficient of Xu et al. (2007), see `xu_kahraman_mu`."""
 
     v_eps: float = 0.01
+    n_gauss: int = eqx.field(static=True, default=4)
 
     def coefficient(self, kin, eta0, roughness):
         return xu_kahraman_mu(kin.p_hertz, kin.srr, kin.v_e, eta0, kin.radius, roughness)

@@ -19,3 +19,34 @@ def test_forward_step_quick(tmp_path):
     rows = json.loads(out.read_text())["rows"]
     assert [r["friction"] for r in rows] == ["ehl", "constant", "none"]
     assert all(r["us_per_rk4_step"] > 0 for r in rows)
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+def test_forward_vs_scipy_quick(tmp_path):
+    out = load("forward_vs_scipy").main(["--quick", "--json", str(tmp_path / "f.json")])
+    codes = {r["code"] for r in out["rows"]}
+    assert codes == {"gearjax", "numpy", "scipy"}
+    # at equal RK4 steps the NumPy reference and gearjax agree (tests/test_reference.py has the tight check)
+    errs = {r["code"]: r["error"] for r in out["rows"] if "RK4 dt=5us" in r["method"]}
+    assert abs(errs["gearjax"] - errs["numpy"]) < 1e-6
+
+
+@pytest.mark.slow
+def test_work_precision_quick(tmp_path):
+    out = load("work_precision").main(["--quick", "--json", str(tmp_path / "w.json")])
+    assert out["rows"][0]["max_rel_error"] < 1e-9  # same solver and step as its reference in quick mode
+
+
+@pytest.mark.slow
+def test_batch_and_gradient_quick(tmp_path):
+    out = load("batch_and_gradient").main(["--quick", "--json", str(tmp_path / "b.json")])
+    assert [r["batch"] for r in out["batch"]] == [1, 2]
+    assert out["ops"]["flops"] > 0 and out["ops"]["transcendentals"] > 0
+    assert all(abs(g) > 0 for g in out["gradient"]["grad"])

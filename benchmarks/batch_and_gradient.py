@@ -1,0 +1,163 @@
+"""Batch scaling through vmap, compile times, gradient cost and memory, time to a set of
+converged mesh harmonics, and the operation count of one vector-field evaluation.
+
+    python benchmarks/batch_and_gradient.py [--quick] [--json OUT] [--skip-gradient]
+
+- batch: us per trajectory-step for vmap batches of 1, 8, 32, 128 (wear ratios spread
+  over 0-10 %), RK4 in a `lax.scan`, EHL friction, dt = 5 us;
+- compile: first-call minus second-call time of `simulate` (forward) and of
+  `jax.grad` of a harmonic loss (gradient);
+- gradient: wall time and XLA's temporary-buffer size (`memory_analysis`) of the
+  gradient of the 2nd stage-1 harmonic with respect to (damping ratio, stiffness density,
+  wear depth) over `--seconds` simulated (default 1 s after 0.3 s settling), against the
+  forward run; diffrax's default `RecursiveCheckpointAdjoint` (binomial checkpointing
+  over the steps) keeps the memory bounded;
+- harmonics: wall time of `simulate(duration=1, settle=0.3)` + `mesh_lines` after compile;
+- ops: XLA's flop and transcendental count of one vector-field evaluation
+  (`cost_analysis`), and the time that count would take at this CPU's measured
+  float64 rate, as the floor the measured time is compared with.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from forward_step import make_run  # noqa: E402
+
+import gearjax as gj  # noqa: E402
+from gearjax.dynamics import build_model, static_equilibrium, vector_field  # noqa: E402
+
+
+def timed(f, *args):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(f(*args))
+    return out, time.perf_counter() - t0
+
+
+def batch_scaling(gb, op, sizes, steps):
+    run = make_run(steps)
+
+    @eqx.filter_jit
+    def batched(ratios):
+        return jax.vmap(lambda r: run(gj.with_wear(gb, r), op))(ratios)
+
+    rows = []
+    for n in sizes:
+        r = jnp.linspace(0.0, 0.1, n)
+        _, first = timed(batched, r)
+        _, el = timed(batched, r)
+        rows.append({"batch": n, "us_per_trajectory_step": el / (n * steps) * 1e6, "first_call_s": first})
+    return rows
+
+
+def with_params(gb, theta):
+    return eqx.tree_at(lambda g: (g.stages[0].damping_ratio, g.stages[0].stiffness_density, g.stages[0].wear_depth),
+                       gb, (theta[0], theta[1] * 1e10, theta[2] * 1e-4))
+
+
+def gradient_cost(gb, op, seconds, settle):
+    kw = {"duration": seconds, "settle": settle, "dt": 5e-6}
+
+    def loss(theta):
+        return gj.mesh_lines(gj.simulate(with_params(gb, theta), op, **kw)).harmonics[0, 1]
+
+    theta = jnp.array([0.05, 1.09, 1.36])
+    fwd = jax.jit(loss)
+    grad = jax.jit(jax.grad(loss))
+    _, fwd_first = timed(fwd, theta)
+    _, fwd_t = timed(fwd, theta)
+    _, grad_first = timed(grad, theta)
+    g, grad_t = timed(grad, theta)
+    mem = {}
+    for name, f in (("forward", fwd), ("gradient", grad)):
+        ma = f.lower(theta).compile().memory_analysis()
+        mem[name] = None if ma is None else int(ma.temp_size_in_bytes + ma.output_size_in_bytes + ma.argument_size_in_bytes)
+    return {"seconds": seconds, "settle": settle, "forward_s": fwd_t, "gradient_s": grad_t, "ratio": grad_t / fwd_t,
+            "forward_compile_s": fwd_first - fwd_t, "gradient_compile_s": grad_first - grad_t,
+            "forward_bytes": mem["forward"], "gradient_bytes": mem["gradient"], "grad": np.asarray(g).tolist()}
+
+
+def harmonics_time(gb, op):
+    def once():
+        r = gj.simulate(gb, op, duration=1.0, settle=0.3)
+        return gj.mesh_lines(r).harmonics
+
+    _, first = timed(once)
+    _, el = timed(once)
+    return {"first_call_s": first, "after_compile_s": el}
+
+
+def op_count(gb, op):
+    m = build_model(gb, op)
+    y = jnp.concatenate([static_equilibrium(m), jnp.zeros(19)])
+    vf = jax.jit(vector_field)
+    ca = vf.lower(1e-3, y, m).compile().cost_analysis()
+    ca = ca[0] if isinstance(ca, list) else ca
+    flops = float(ca.get("flops", float("nan")))
+    trans = float(ca.get("transcendentals", float("nan")))
+    # this CPU's float64 rates on in-cache arrays (4096 values, 32 kB), 200 fused iterations
+    x = jnp.linspace(0.1, 1.0, 4096)
+
+    def rate(body, per_elem):
+        f = jax.jit(lambda x: jax.lax.fori_loop(0, 200, lambda i, v: body(v), x))
+        timed(f, x)
+        _, el = timed(f, x)
+        return per_elem * 200 * x.size / el
+
+    flop_rate = rate(lambda v: v * 0.999 + 0.001 * v * v, 4)
+    trans_rate = rate(lambda v: jnp.log(jnp.exp(v) + 1.0) * 0.5, 2)
+    rate, trate = flop_rate, trans_rate
+    return {"flops": flops, "transcendentals": trans, "flop_rate": rate, "transcendental_rate": trate,
+            "floor_us_per_eval": (flops / rate + trans / trate) * 1e6}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="smoke mode for CI: tiny sizes, no timing claims")
+    ap.add_argument("--skip-gradient", action="store_true")
+    ap.add_argument("--seconds", type=float, default=1.0)
+    ap.add_argument("--json")
+    a = ap.parse_args(argv)
+    gb, op = gj.load_gearbox()
+    out = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
+           "devices": [str(d) for d in jax.devices()]}
+    sizes, steps = ((1, 2), 20) if a.quick else ((1, 8, 32, 128), 2000)
+    out["batch"] = batch_scaling(gb, op, sizes, steps)
+    print(f"{'batch':>6s} {'us per trajectory-step':>24s} {'first call (s)':>15s}")
+    for r in out["batch"]:
+        print(f"{r['batch']:6d} {r['us_per_trajectory_step']:24.2f} {r['first_call_s']:15.1f}")
+    out["ops"] = op_count(gb, op)
+    o = out["ops"]
+    print(f"vector field: {o['flops']:.0f} flops + {o['transcendentals']:.0f} transcendentals per evaluation; "
+          f"at {o['flop_rate'] / 1e9:.2f} Gflop/s and {o['transcendental_rate'] / 1e9:.3f} G transcendentals/s "
+          f"the floor is {o['floor_us_per_eval']:.2f} us per evaluation, {4 * o['floor_us_per_eval']:.2f} us per RK4 step")
+    if not a.skip_gradient:
+        seconds, settle = (0.002, 0.0) if a.quick else (a.seconds, 0.3)
+        out["gradient"] = gradient_cost(gb, op, seconds, settle)
+        g = out["gradient"]
+        print(f"gradient over {seconds:g} s (+{settle:g} s settling): forward {g['forward_s']:.2f} s, gradient "
+              f"{g['gradient_s']:.2f} s ({g['ratio']:.2f}x); compile forward {g['forward_compile_s']:.1f} s, "
+              f"gradient {g['gradient_compile_s']:.1f} s; memory forward {g['forward_bytes'] / 1e6:.1f} MB, "
+              f"gradient {g['gradient_bytes'] / 1e6:.1f} MB")
+    if not a.quick:
+        out["harmonics"] = harmonics_time(gb, op)
+        print(f"mesh harmonics at one operating point (1 s + 0.3 s settling): {out['harmonics']['after_compile_s']:.2f} s "
+              f"after compile (first call {out['harmonics']['first_call_s']:.1f} s)")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2))
+    return out
+
+
+if __name__ == "__main__":
+    main()
