@@ -12,7 +12,8 @@ converged mesh harmonics, and the operation count of one vector-field evaluation
   wear depth) over `--seconds` simulated (default 1 s after 0.3 s settling), against the
   forward run; diffrax's default `RecursiveCheckpointAdjoint` (binomial checkpointing
   over the steps) keeps the memory bounded;
-- harmonics: wall time of `simulate(duration=1, settle=0.3)` + `mesh_lines` after compile;
+- harmonics: the shortest settling + analysis time whose 1x-3x harmonics are within 1 %
+  of a long run, and its wall time after compile (the calibration inner loop);
 - ops: XLA's flop and transcendental count of one vector-field evaluation
   (`cost_analysis`), and the time that count would take at this CPU's measured
   float64 rate, as the floor the measured time is compared with.
@@ -88,14 +89,30 @@ def gradient_cost(gb, op, seconds, settle):
             "forward_bytes": mem["forward"], "gradient_bytes": mem["gradient"], "grad": np.asarray(g).tolist()}
 
 
-def harmonics_time(gb, op):
-    def once():
-        r = gj.simulate(gb, op, duration=1.0, settle=0.3)
-        return gj.mesh_lines(r).harmonics
+def harmonics_time(gb, op, tol=0.01):
+    """Shortest (settle, duration) whose 1x-3x harmonics of both stages are within `tol`
+    of a 0.6 s + 1 s run, and its wall time after compile."""
+    def lines(settle, duration):
+        return np.asarray(gj.mesh_lines(gj.simulate(gb, op, duration=duration, settle=settle)).harmonics)
 
-    _, first = timed(once)
-    _, el = timed(once)
-    return {"first_call_s": first, "after_compile_s": el}
+    ref = lines(0.6, 1.0)
+    grid = []
+    for settle in (0.02, 0.05, 0.1, 0.2, 0.3):
+        for duration in (0.05, 0.1, 0.2):
+            err = float(np.max(np.abs(lines(settle, duration) / ref - 1)))
+            grid.append({"settle_s": settle, "duration_s": duration, "max_rel_error": err})
+    ok = [g for g in grid if g["max_rel_error"] <= tol]
+    best = min(ok, key=lambda g: g["settle_s"] + g["duration_s"]) if ok else None
+    out = {"tolerance": tol, "grid": grid, "best": best}
+    if best is not None:
+        lines(best["settle_s"], best["duration_s"])  # compiled
+        t0 = time.perf_counter()
+        lines(best["settle_s"], best["duration_s"])
+        out["after_compile_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    lines(0.3, 1.0)
+    out["default_after_compile_s"] = time.perf_counter() - t0
+    return out
 
 
 def op_count(gb, op):
@@ -151,9 +168,13 @@ def main(argv=None):
               f"gradient {g['gradient_compile_s']:.1f} s; memory forward {g['forward_bytes'] / 1e6:.1f} MB, "
               f"gradient {g['gradient_bytes'] / 1e6:.1f} MB")
     if not a.quick:
-        out["harmonics"] = harmonics_time(gb, op)
-        print(f"mesh harmonics at one operating point (1 s + 0.3 s settling): {out['harmonics']['after_compile_s']:.2f} s "
-              f"after compile (first call {out['harmonics']['first_call_s']:.1f} s)")
+        out["harmonics"] = h = harmonics_time(gb, op)
+        if h["best"] is not None:
+            print(f"mesh harmonics within {100 * h['tolerance']:g} % of a long run: settle {h['best']['settle_s']:g} s + "
+                  f"{h['best']['duration_s']:g} s analysed, {h['after_compile_s']:.2f} s after compile "
+                  f"(defaults 0.3 + 1 s: {h['default_after_compile_s']:.2f} s)")
+        else:
+            print("no (settle, duration) in the grid is within the tolerance")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
     return out

@@ -31,12 +31,31 @@ import gearjax as gj  # noqa: E402
 
 
 def gearjax_run(gb, op, window, **kw):
+    kw = {"init": "static", **kw}  # the reference starts from the friction-free equilibrium too
     r = gj.simulate(gb, op, duration=window, settle=0.0, **kw)
     jax.block_until_ready(r.q)  # compile
     t0 = time.perf_counter()
     r = gj.simulate(gb, op, duration=window, settle=0.0, **kw)
     jax.block_until_ready(r.q)
     return np.asarray(r.t), np.asarray(r.q), time.perf_counter() - t0
+
+
+def equal_accuracy_cost(rows):
+    """gearjax's cost (s per simulated s) at each row's error, from a power-law fit
+    `error = C dt^p`, cost proportional to 1/dt, through gearjax's RK4 rows."""
+    g = [r for r in rows if r["code"] == "gearjax"]
+    if len(g) < 2:
+        return {}
+    dt = np.array([r["steps"] for r in g], dtype=float) ** -1.0
+    e = np.array([r["error"] for r in g])
+    p, logc = np.polyfit(np.log(dt), np.log(e), 1)
+    c0 = np.mean([r["s_per_simulated_s"] * d for r, d in zip(g, dt)])  # cost = c0 / dt
+    out = {}
+    for r in rows:
+        if r.get("error"):
+            d = np.exp((np.log(r["error"]) - logc) / p)
+            out[r["method"] + "/" + r["code"]] = c0 / d
+    return {"order": p, "cost": out}
 
 
 def main(argv=None):
@@ -81,14 +100,20 @@ def main(argv=None):
         except RuntimeError as e:
             rows.append({"code": "scipy", "method": f"{m} rtol={rtol:g}", "error": None, "failed": str(e)})
     gj_row = next(r for r in rows if r["method"] == "RK4 dt=5us" and r["code"] == "gearjax")
+    eq = equal_accuracy_cost(rows)
+    for r in rows:
+        c = eq.get("cost", {}).get(r["method"] + "/" + r["code"])
+        r["x_gearjax_equal_accuracy"] = None if c is None else r["s_per_simulated_s"] / c
     print(f"window {window:g} s, EHL friction, error = max translation error / max translation vs RK4 dt=0.5us")
-    print(f"{'code':8s} {'method':22s} {'error':>10s} {'s per sim. s':>13s} {'x gearjax RK4 5us':>18s}")
+    print(f"{'code':8s} {'method':22s} {'error':>10s} {'s per sim. s':>13s} {'x gearjax RK4 5us':>18s} "
+          f"{'x gearjax, equal error':>23s}")
     for r in rows:
         if r.get("error") is None:
             print(f"{r['code']:8s} {r['method']:22s} failed: {r['failed']}")
             continue
+        xe = r.get("x_gearjax_equal_accuracy")
         print(f"{r['code']:8s} {r['method']:22s} {r['error']:10.2e} {r['s_per_simulated_s']:13.3g} "
-              f"{r['s_per_simulated_s'] / gj_row['s_per_simulated_s']:18.1f}")
+              f"{r['s_per_simulated_s'] / gj_row['s_per_simulated_s']:18.1f} {'-' if xe is None else f'{xe:.1f}':>23s}")
     out = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__, "window_s": window,
            "rows": rows}
     if a.json:

@@ -17,7 +17,6 @@ import numpy as np
 from jaxtyping import Array, Float
 
 
-
 def gauss_rule(n: int):
     """n-point Gauss-Legendre nodes on [-1, 1] and weights summing to 1 (NumPy constants)."""
     if not isinstance(n, (int, np.integer)) or n < 1:

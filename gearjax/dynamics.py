@@ -117,6 +117,21 @@ def stage_state(model: Model, j: int, t, q, v, friction=None) -> StageState:
     return StageState(defl, l_sum, K, F, ff, tp, tg, pw)
 
 
+def mesh_forces(model: Model, j: int, st: StageState):
+    """Generalised forces (18,) of stage j's mesh force and friction loads (`st`)."""
+    s, g = model.gearbox.stages[j], model.geoms[j]
+    ip, ig = (1, 2) if j == 0 else (3, 4)
+    bp, bg = 2 * j, 2 * j + 1
+    axial = s.hand * jnp.tan(g.beta_b) * st.force
+    f = jnp.zeros(N_DOF)
+    f = f.at[ip].add(-(g.r_bp * st.force + st.friction_torque_p))
+    f = f.at[ig].add(g.r_bg * st.force + st.friction_torque_g)
+    f = f.at[trans_index(bp, 1)].add(-st.force).at[trans_index(bg, 1)].add(st.force)
+    f = f.at[trans_index(bp, 2)].add(-axial).at[trans_index(bg, 2)].add(axial)
+    f = f.at[trans_index(bp, 0)].add(st.friction_force).at[trans_index(bg, 0)].add(-st.friction_force)
+    return f
+
+
 def generalized_forces(model: Model, t, q, v, e_int, friction=None):
     """Right-hand side `f(t, q, v)` of `M q'' = f` (N, N m), including motor and load."""
     gb = model.gearbox
@@ -128,16 +143,7 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
         f = f.at[a].add(-torque).at[b].add(torque)
     # meshes
     for j in range(2):
-        st = stage_state(model, j, t, q, v, friction)
-        s, g = gb.stages[j], model.geoms[j]
-        ip, ig = (1, 2) if j == 0 else (3, 4)
-        bp, bg = 2 * j, 2 * j + 1
-        axial = s.hand * jnp.tan(g.beta_b) * st.force
-        f = f.at[ip].add(-(g.r_bp * st.force + st.friction_torque_p))
-        f = f.at[ig].add(g.r_bg * st.force + st.friction_torque_g)
-        f = f.at[trans_index(bp, 1)].add(-st.force).at[trans_index(bg, 1)].add(st.force)
-        f = f.at[trans_index(bp, 2)].add(-axial).at[trans_index(bg, 2)].add(axial)
-        f = f.at[trans_index(bp, 0)].add(st.friction_force).at[trans_index(bg, 0)].add(-st.friction_force)
+        f = f + mesh_forces(model, j, stage_state(model, j, t, q, v, friction))
     # bearings
     k_b = jnp.concatenate([br.stiffness for br in gb.bearings])
     c_b = jnp.concatenate([br.damping for br in gb.bearings])
@@ -191,6 +197,49 @@ def static_equilibrium(model: Model):
     f0 = f(zeros)
     q_red = jnp.linalg.solve(K[1:, 1:], f0[1:])
     return jnp.concatenate([jnp.zeros(1), q_red])
+
+
+def initial_state(model: Model, n_points: int = 32):
+    """Start state (37,) on the mean of the loaded steady state: the static equilibrium
+    (mean mesh stiffness) under the mean torques *including the mean friction loads*,
+    with the PI integral preset to supply the friction losses.
+
+    The friction-free `static_equilibrium` leaves the drive to find the loss torque
+    through its 2 Hz speed controller, a transient of ~0.04 rad and ~0.3 s that shifts the
+    speed and smears the mesh lines; starting here removes most of it (benchmarks/README).
+    Mean friction loads: each stage's friction force and torques averaged over one of
+    its mesh periods (`n_points` instants) at the nominal speeds and the static force.
+    """
+    import jax
+
+    from .stiffness import MeanStiffness
+
+    q0 = static_equilibrium(model)
+    if isinstance(model.gearbox.friction, NoFriction):
+        return jnp.concatenate([q0, jnp.zeros(N_DOF + 1)])
+    lin = model._replace(gearbox=_with_mean_stiffness(model.gearbox, MeanStiffness()))
+    zeros = jnp.zeros(N_DOF)
+    f_fr = jnp.zeros(N_DOF)
+    for j in range(2):
+        g = model.geoms[j]
+        ip = ROT["p1"] if j == 0 else ROT["p2"]
+        period = g.p_bt / (g.r_bp * model.omega_nom[ip])
+
+        def fr_only(t, j=j):
+            st = stage_state(lin, j, t, q0, zeros)
+            return mesh_forces(model, j, st._replace(force=jnp.zeros(())))
+
+        f_fr = f_fr + jnp.mean(jax.vmap(fr_only)(jnp.arange(n_points) * period / n_points), axis=0)
+
+    def f(q):
+        return generalized_forces(lin, 0.0, q, zeros, 0.0, NoFriction())
+
+    K = -jax.jacfwd(f)(zeros)
+    rhs = f(zeros) + f_fr
+    # unknowns q[1:] and the speed-error integral e (motor torque k_i e); phi_m = 0 is the reference
+    A = jnp.concatenate([K[:, 1:], -model.k_i * jnp.eye(N_DOF)[:, :1]], axis=1)
+    x = jnp.linalg.solve(A, rhs)
+    return jnp.concatenate([jnp.zeros(1), x[:-1], jnp.zeros(N_DOF), x[-1:]])
 
 
 def mean_friction_coefficient(gearbox, op, n_points: int = 64):
@@ -256,4 +305,5 @@ def _with_mean_stiffness(gearbox, stiffness_model):
 
 
 __all__ = ["Model", "build_model", "generalized_forces", "vector_field", "total_energy",
-           "static_equilibrium", "stage_state", "mean_friction_coefficient", "N_STATE", "N_DOF"]
+           "static_equilibrium", "initial_state", "stage_state", "mesh_forces", "mean_friction_coefficient",
+           "N_STATE", "N_DOF"]

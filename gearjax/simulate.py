@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _validation as V
-from .dynamics import N_DOF, N_STATE, build_model, generalized_forces, static_equilibrium, vector_field
+from .dynamics import N_DOF, N_STATE, build_model, generalized_forces, initial_state, static_equilibrium, vector_field
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 
 
@@ -103,12 +103,16 @@ def _check_options(duration, settle, dt, fs, solver, max_steps):
 def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, settle: float = 0.3,
              dt: float = 5e-6, fs: float | None = None, solver: str = "rk4", adaptive: bool = False,
              rtol: float = 1e-6, atol: float = 1e-9, max_steps: int | None = None,
-             friction=None, y0_offset=None, throw: bool = True, progress: bool = False) -> Response:
+             friction=None, y0_offset=None, throw: bool = True, progress: bool = False, init: str = "loaded"
+             ) -> Response:
     """Simulate the gearbox at an operating point and return a `Response`.
 
     Starts at the steady speed from the static equilibrium under the mean load (mean
     mesh stiffness), integrates `settle + duration` seconds and samples the last
     `duration` seconds at `fs` (Hz, default `1/(4 dt)`, i.e. 50 kHz at dt = 5 us).
+    `init="loaded"` (default) includes the mean friction loads in that equilibrium and
+    presets the speed controller's integral (`dynamics.initial_state`), which shortens
+    the start-up transient; `init="static"` starts friction-free (v = 0, integral 0).
 
     **Arguments:** `gearbox`, `op`; keyword-only: `duration`, `settle` (s); `dt` step
     (s; the initial step when `adaptive`); `solver` one of `rk4` (default), `tsit5`,
@@ -133,6 +137,8 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         V.in_range("op.oil_temperature", op.oil_temperature, 243.15, 423.15, "K")
     if friction is not None:
         gearbox = eqx.tree_at(lambda g: g.friction, gearbox, friction)
+    if init not in ("loaded", "static"):
+        raise ValueError(f"init = {init!r} is not known: 'loaded' (mean friction loads included) or 'static'")
     n_out = int(round(duration * fs))
     n_steps = int(math.ceil((settle + duration) / dt))
     if max_steps is None:
@@ -143,7 +149,7 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         raise ValueError(f"y0_offset has shape {np.shape(y0_offset)}; it needs shape ({N_STATE},): q (18), v (18), speed-error integral (1)")
     resp = _simulate(gearbox, op, jnp.asarray(y0_offset, dtype=float), n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
                      solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
-                     progress=_progress_meter(progress))
+                     progress=_progress_meter(progress), init=init)
     if throw:
         if V.is_concrete(resp.status):
             code = int(resp.status)
@@ -175,10 +181,13 @@ def _progress_meter(progress: bool):
 
 
 @eqx.filter_jit
-def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress):
+def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress,
+              init="loaded"):
     model = build_model(gearbox, op)
-    q0 = static_equilibrium(model)
-    y0 = jnp.concatenate([q0, jnp.zeros(N_DOF + 1)]) + y0_offset
+    if init == "loaded":
+        y0 = initial_state(model) + y0_offset
+    else:
+        y0 = jnp.concatenate([static_equilibrium(model), jnp.zeros(N_DOF + 1)]) + y0_offset
     ts = settle + jnp.arange(n_out) / fs
     t1 = settle + n_out / fs
     term = diffrax.ODETerm(vector_field)

@@ -178,3 +178,17 @@ def test_operating_point_errors():
         gj.OperatingPoint.from_human(1000, 100, 400)
     with pytest.raises(ValueError, match="load_nm = nan"):
         gj.OperatingPoint.from_human(1000, float("nan"), 60)
+
+
+@pytest.mark.slow
+def test_loaded_initial_state_shortens_the_start_up_transient(thesis):
+    """init="loaded" includes the mean friction loads in the starting equilibrium and presets
+    the speed controller; the drive then need not find the loss torque through its 2 Hz loop."""
+    gb, op = thesis
+    dev = {}
+    for init in ("static", "loaded"):
+        r = gj.simulate(gb, op, duration=0.2, settle=0.0, init=init)
+        dev[init] = float(np.max(np.abs(np.asarray(r.v)[:, 0])))  # motor speed error (rad/s)
+    assert dev["loaded"] < 0.2 * dev["static"], dev
+    with pytest.raises(ValueError, match="init = 'warm' is not known"):
+        gj.simulate(gb, op, duration=0.01, init="warm")

@@ -271,14 +271,15 @@ def test_cli_modes_json(capsys):
 
 # ------------------------------------------------------------------ thesis trends
 
-SHORT = {"duration": 0.5, "settle": 0.3}
 
 
 @pytest.fixture(scope="module")
 def wear_lines(thesis):
     gb, op = thesis
     ratios = [0.0, 0.02, 0.04, 0.06, 0.08, 0.10]
-    return ratios, wear_sweep(gb, op, ratios, **SHORT)
+    # 1 s analysed: with 0.5 s the small stage-2 3x line (1191 Hz, at the stage-1 sensor) reads
+    # up to 2.4 % off depending on the window, which would hide the comparison below
+    return ratios, wear_sweep(gb, op, ratios, duration=1.0, settle=0.3)
 
 
 @pytest.mark.slow
@@ -297,7 +298,7 @@ def test_wear_trends(thesis, wear_lines):
     assert np.all(np.diff(k[0]) < 0) and np.all(np.diff(k[1]) > 0)  # the analytic excitation
     assert np.all(np.diff(h[:, 0, 2]) > 0), h[:, 0, 2]  # 3x f_m1 rises monotonically (0.19 -> 2.8 m/s^2)
     assert np.all(np.diff(h[:, 0, 1]) < 0), h[:, 0, 1]  # 2x f_m1 falls monotonically, as its excitation
-    assert np.max(np.abs(h[:, 1] / h[0, 1] - 1)) < 0.01  # stage 2 (unworn) is unchanged
+    assert np.max(np.abs(h[:, 1] / h[0, 1] - 1)) < 0.01  # stage 2 (unworn) is unchanged: measured 0.54 %
     assert np.all(s[:, 0] < 1e-3 * h[:, 0, :1, None])  # no sidebands from uniform wear
 
 

@@ -29,7 +29,7 @@ def test_same_trajectory_as_the_numpy_reference(thesis, ref_mod, friction):
     ref = ref_mod.Reference(ref_mod.params_from_gearbox(g, op))
     dt, T = 5e-6, 0.004  # 800 RK4 steps, about 1.2 mesh periods of stage 2
     t, Y = ref_mod.rk4(ref, T, dt, save_every=4)
-    r = gj.simulate(g, op, duration=T, settle=0.0, dt=dt)  # samples every 4 steps
+    r = gj.simulate(g, op, duration=T, settle=0.0, dt=dt, init="static")  # samples every 4 steps; same start
     q = np.asarray(r.q)
     n = len(q)
     np.testing.assert_allclose(np.asarray(r.t), t[:n], atol=1e-15)
