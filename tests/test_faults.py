@@ -313,7 +313,7 @@ def test_breakage_trends(thesis, mode):
     ml = breakage_sweep(gb, op, [0.0, 0.2, 0.4], mode, duration=1.0, settle=0.3)
     h = np.asarray(ml.harmonics)
     s = np.asarray(ml.sidebands[..., 0, :])
-    # every stage-1 sideband, 1x-3x, lower and upper; measured 21x (rectangular 40 %, 3x upper) to 20000x
+    # every stage-1 sideband, 1x-3x, lower and upper; measured 150x to 11000x over all modes and friction models
     assert np.all(s[1:, 0] > 10 * s[0, 0]), s[:, 0] / s[0, 0]
     assert np.max(np.abs(h[1:, 0] / h[0, 0] - 1)) < 0.15  # measured at most 8.6 % (EHL, triangular)
     # stage 2 barely sees a stage-1 fault: measured <= 1.6 %, most of it the fault's shaft-order
