@@ -68,5 +68,8 @@ from .synchronous import order_lines as order_lines  # noqa: E402
 from .synchronous import order_spectrum as order_spectrum  # noqa: E402
 from .synchronous import tach_pulses as tach_pulses  # noqa: E402
 from .synchronous import tsa as tsa  # noqa: E402
+from .targets import Targets as Targets  # noqa: E402
+from .targets import TargetsError as TargetsError  # noqa: E402
+from .targets import load_targets as load_targets  # noqa: E402
 
 __version__ = "0.1.0"

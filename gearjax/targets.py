@@ -1,0 +1,172 @@
+"""Calibration targets: measured mesh-harmonic and sideband amplitudes (issue 6, part 1).
+
+A target is one line amplitude at one operating point: stage (1 or 2), harmonic i (>= 1),
+sideband j (0 = the harmonic itself, -k / +k = the k-th lower / upper sideband
+`i f_m -+ k f_r`), amplitude (> 0, the signal's units) and an optional uncertainty in dB
+(default 1 dB). Accepted files:
+
+- the JSON that `gearjax simulate --json` and `gearjax spectrum --json` print (one
+  operating point; `spectrum` output lacks load and oil temperature, give them as
+  arguments);
+- `{"reports": [<such a JSON>, ...]}` for several operating points;
+- `{"targets": [{"speed_rpm", "load_nm", "oil_temp_c", "stage", "harmonic", "sideband",
+  "amplitude", "uncertainty_db"?}, ...]}`;
+- CSV with the header `speed_rpm,load_nm,oil_temp_c,stage,harmonic,sideband,amplitude`
+  and optionally `uncertainty_db`.
+
+Every problem raises `TargetsError` naming the file, the entry and what is allowed.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+ROW_KEYS = ("speed_rpm", "load_nm", "oil_temp_c", "stage", "harmonic", "sideband", "amplitude")
+OPTIONAL_KEYS = ("uncertainty_db",)
+DEFAULT_UNCERTAINTY_DB = 1.0
+
+
+class TargetsError(ValueError):
+    """A target file or table is malformed or holds an invalid value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Targets:
+    """Target table. `operating_points` (P, 3): speed (rpm), load (N m, output shaft), oil
+    temperature (degC); per target (N,): `op_index`, `stage` (1, 2), `harmonic` (>= 1),
+    `sideband` (0 harmonic, -k lower, +k upper), `amplitude` (> 0), `uncertainty_db` (> 0)."""
+
+    operating_points: np.ndarray
+    op_index: np.ndarray
+    stage: np.ndarray
+    harmonic: np.ndarray
+    sideband: np.ndarray
+    amplitude: np.ndarray
+    uncertainty_db: np.ndarray
+    source: str = ""
+
+    def __len__(self):
+        return len(self.amplitude)
+
+
+def _validate_row(r: dict, where: str):
+    from .gearbox import OperatingPoint
+
+    for k in ROW_KEYS:
+        if k not in r:
+            raise TargetsError(f"{where}: missing '{k}' (a target needs {', '.join(ROW_KEYS)})")
+    unknown = set(r) - set(ROW_KEYS) - set(OPTIONAL_KEYS)
+    if unknown:
+        raise TargetsError(f"{where}: unknown keys {sorted(unknown)}; allowed: {list(ROW_KEYS + OPTIONAL_KEYS)}")
+    try:
+        vals = {k: float(r[k]) for k in ROW_KEYS}
+        unc = float(r.get("uncertainty_db", DEFAULT_UNCERTAINTY_DB))
+    except (TypeError, ValueError):
+        raise TargetsError(f"{where}: every value must be a number; got {r}") from None
+    a = vals["amplitude"]
+    if not (math.isfinite(a) and a > 0):
+        raise TargetsError(f"{where}: amplitude = {r['amplitude']!r} is not allowed: it must be a finite number > 0 "
+                           "(the fit works on log amplitudes)")
+    if not (math.isfinite(unc) and unc > 0):
+        raise TargetsError(f"{where}: uncertainty_db = {r.get('uncertainty_db')!r} must be a finite number > 0")
+    if vals["stage"] not in (1.0, 2.0):
+        raise TargetsError(f"{where}: stage = {r['stage']!r} is not allowed: the model has stages 1 and 2")
+    h, sb = vals["harmonic"], vals["sideband"]
+    if not (h.is_integer() and h >= 1):
+        raise TargetsError(f"{where}: harmonic = {r['harmonic']!r} must be an integer >= 1")
+    if not sb.is_integer():
+        raise TargetsError(f"{where}: sideband = {r['sideband']!r} must be an integer (0 harmonic, -k lower, +k upper)")
+    try:
+        OperatingPoint.from_human(vals["speed_rpm"], vals["load_nm"], vals["oil_temp_c"])
+    except ValueError as e:
+        raise TargetsError(f"{where}: operating point outside the model's validity: {e}") from None
+    return vals, unc
+
+
+def targets_from_rows(rows, source: str = "targets") -> Targets:
+    """Build and validate a `Targets` from dicts with the keys of the module docstring."""
+    if not rows:
+        raise TargetsError(f"{source}: no targets")
+    ops, op_index, cols = [], [], {k: [] for k in ("stage", "harmonic", "sideband", "amplitude", "unc")}
+    for n, r in enumerate(rows):
+        vals, unc = _validate_row(r, f"{source}: target {n + 1}")
+        op = (vals["speed_rpm"], vals["load_nm"], vals["oil_temp_c"])
+        if op not in ops:
+            ops.append(op)
+        op_index.append(ops.index(op))
+        for k in ("stage", "harmonic", "sideband", "amplitude"):
+            cols[k].append(vals[k])
+        cols["unc"].append(unc)
+    return Targets(np.array(ops), np.array(op_index), np.array(cols["stage"], int), np.array(cols["harmonic"], int),
+                   np.array(cols["sideband"], int), np.array(cols["amplitude"]), np.array(cols["unc"]), source)
+
+
+def rows_from_report(report: dict, where: str, load_nm=None, oil_temp_c=None, uncertainty_db=None) -> list:
+    """Target rows from one `gearjax simulate --json` / `gearjax spectrum --json` report."""
+    for k in ("operating_point", "harmonics", "sidebands"):
+        if k not in report:
+            raise TargetsError(f"{where}: not a gearjax report: missing '{k}'")
+    op = report["operating_point"]
+    speed = op.get("speed_rpm", op.get("shaft_speed_rpm"))
+    load = op.get("load_nm", load_nm)
+    temp = op.get("oil_temp_c", oil_temp_c)
+    for name, v in (("speed_rpm", speed), ("load_nm", load), ("oil_temp_c", temp)):
+        if v is None:
+            raise TargetsError(f"{where}: the report's operating point has no {name}; give it as an argument "
+                               f"({name}=...), as a measured recording does not know it")
+    rows = []
+    extra = {} if uncertainty_db is None else {"uncertainty_db": uncertainty_db}
+    for st, hs in report["harmonics"].items():
+        if not st.startswith("stage"):
+            raise TargetsError(f"{where}: unknown harmonics key {st!r} (expected 'stage1', 'stage2')")
+        stage = int(st[5:])
+        for i, a in hs.items():
+            rows.append({"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage, "harmonic": int(i),
+                         "sideband": 0, "amplitude": a, **extra})
+            sb = report["sidebands"].get(st, {}).get(i)
+            if sb is not None:
+                for side, sign in (("lower", -1), ("upper", 1)):
+                    rows.append({"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage,
+                                 "harmonic": int(i), "sideband": sign, "amplitude": sb[side], **extra})
+    return rows
+
+
+def load_targets(path, *, load_nm=None, oil_temp_c=None, uncertainty_db=None) -> Targets:
+    """Read a target file (formats: module docstring). `load_nm`, `oil_temp_c` fill in
+    what a `gearjax spectrum` report lacks; `uncertainty_db` overrides the default 1 dB
+    for reports."""
+    path = Path(path)
+    where = str(path)
+    if not path.exists():
+        raise TargetsError(f"{where}: file not found")
+    if path.suffix.lower() == ".csv":
+        with path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            missing = [k for k in ROW_KEYS if k not in (reader.fieldnames or [])]
+            if missing:
+                raise TargetsError(f"{where}: CSV header lacks {missing}; it needs {','.join(ROW_KEYS)}"
+                                   f"[,uncertainty_db]")
+            rows = [{k: v for k, v in r.items() if v not in (None, "")} for r in reader]
+        return targets_from_rows(rows, where)
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise TargetsError(f"{where}: not valid JSON ({e})") from None
+    if not isinstance(doc, dict):
+        raise TargetsError(f"{where}: expected a JSON object (a gearjax report, or {{'targets': [...]}}, or "
+                           "{'reports': [...]})")
+    if "targets" in doc:
+        if not isinstance(doc["targets"], list):
+            raise TargetsError(f"{where}: 'targets' must be a list of target objects")
+        return targets_from_rows(doc["targets"], where)
+    reports = doc["reports"] if "reports" in doc else [doc]
+    rows = []
+    for n, rep in enumerate(reports):
+        rows += rows_from_report(rep, f"{where}: report {n + 1}", load_nm, oil_temp_c, uncertainty_db)
+    return targets_from_rows(rows, where)
