@@ -103,8 +103,8 @@ def _check_options(duration, settle, dt, fs, solver, max_steps):
 def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, settle: float = 0.3,
              dt: float = 5e-6, fs: float | None = None, solver: str = "rk4", adaptive: bool = False,
              rtol: float = 1e-6, atol: float = 1e-9, max_steps: int | None = None,
-             friction=None, y0_offset=None, throw: bool = True, progress: bool = False, init: str = "loaded"
-             ) -> Response:
+             friction=None, y0_offset=None, throw: bool = True, progress: bool = False, init: str = "loaded",
+             adjoint: str = "reverse") -> Response:
     """Simulate the gearbox at an operating point and return a `Response`.
 
     Starts at the steady speed from the static equilibrium under the mean load (mean
@@ -113,6 +113,9 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     `init="loaded"` (default) includes the mean friction loads in that equilibrium and
     presets the speed controller's integral (`dynamics.initial_state`), which shortens
     the start-up transient; `init="static"` starts friction-free (v = 0, integral 0).
+    `adjoint`: "reverse" (default; `jax.grad` through diffrax's checkpointed adjoint) or
+    "forward" (diffrax `ForwardMode`, for `jax.jacfwd` / `jax.jvp`, e.g. the calibration's
+    Jacobian).
 
     **Arguments:** `gearbox`, `op`; keyword-only: `duration`, `settle` (s); `dt` step
     (s; the initial step when `adaptive`); `solver` one of `rk4` (default), `tsit5`,
@@ -137,6 +140,8 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         V.in_range("op.oil_temperature", op.oil_temperature, 243.15, 423.15, "K")
     if friction is not None:
         gearbox = eqx.tree_at(lambda g: g.friction, gearbox, friction)
+    if adjoint not in ("reverse", "forward"):
+        raise ValueError(f"adjoint = {adjoint!r} is not known: 'reverse' (jax.grad) or 'forward' (jax.jacfwd)")
     if init not in ("loaded", "static"):
         raise ValueError(f"init = {init!r} is not known: 'loaded' (mean friction loads included) or 'static'")
     n_out = int(round(duration * fs))
@@ -149,7 +154,7 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         raise ValueError(f"y0_offset has shape {np.shape(y0_offset)}; it needs shape ({N_STATE},): q (18), v (18), speed-error integral (1)")
     resp = _simulate(gearbox, op, jnp.asarray(y0_offset, dtype=float), n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
                      solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
-                     progress=_progress_meter(progress), init=init)
+                     progress=_progress_meter(progress), init=init, adjoint=adjoint)
     if throw:
         if V.is_concrete(resp.status):
             code = int(resp.status)
@@ -182,7 +187,7 @@ def _progress_meter(progress: bool):
 
 @eqx.filter_jit
 def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress,
-              init="loaded"):
+              init="loaded", adjoint="reverse"):
     model = build_model(gearbox, op)
     if init == "loaded":
         y0 = initial_state(model) + y0_offset
@@ -196,6 +201,7 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
         term, SOLVERS[solver](), t0=0.0, t1=t1, dt0=dt, y0=y0, args=model,
         saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller, max_steps=max_steps,
         throw=False, progress_meter=progress,
+        adjoint=diffrax.ForwardMode() if adjoint == "forward" else diffrax.RecursiveCheckpointAdjoint(),
     )
     ys = sol.ys
     max_steps_hit = sol.result == diffrax.RESULTS.max_steps_reached
