@@ -26,7 +26,7 @@ import numpy as np
 
 from .faults import with_wear
 from .gearbox import OperatingPoint
-from .simulate import simulate
+from .simulate import frequencies, simulate
 from .spectrum import mesh_lines
 from .targets import Targets
 
@@ -53,19 +53,20 @@ def _set_gain(gb, x):
     return eqx.tree_at(lambda g: g.sensor.gain, gb, gb.sensor.gain * 10.0 ** (x / 20.0))
 
 
-#: name: (description, unit, to_physical(theta, start), from_physical(value, start), apply(gearbox, value))
+def _logit_wear(v):
+    return math.log(max(v, 1e-6) / (WEAR_MAX - v))
+
+
+#: name: (description, unit, to_physical(theta), from_physical(value), apply(gearbox, value))
 PARAMETERS = {
-    "damping": ("mesh damping ratio (both stages)", "-", lambda t, s: jnp.exp(t), lambda v, s: math.log(v),
-                _set_damping),
-    "stiffness_1": ("stage-1 stiffness density / start value", "-", lambda t, s: jnp.exp(t),
-                    lambda v, s: math.log(v), _set_k(0)),
-    "stiffness_2": ("stage-2 stiffness density / start value", "-", lambda t, s: jnp.exp(t),
-                    lambda v, s: math.log(v), _set_k(1)),
-    "wear_1": ("stage-1 pinion wear ratio delta/L_CD", "-", lambda t, s: WEAR_MAX * jax.nn.sigmoid(t),
-               lambda v, s: math.log(max(v, 1e-6) / (WEAR_MAX - v)), _set_wear(0)),
-    "wear_2": ("stage-2 pinion wear ratio delta/L_CD", "-", lambda t, s: WEAR_MAX * jax.nn.sigmoid(t),
-               lambda v, s: math.log(max(v, 1e-6) / (WEAR_MAX - v)), _set_wear(1)),
-    "gain_db": ("sensor gain / transfer-path factor", "dB", lambda t, s: t, lambda v, s: float(v), _set_gain),
+    "damping": ("mesh damping ratio (both stages)", "-", jnp.exp, math.log, _set_damping),
+    "stiffness_1": ("stage-1 stiffness density / start value", "-", jnp.exp, math.log, _set_k(0)),
+    "stiffness_2": ("stage-2 stiffness density / start value", "-", jnp.exp, math.log, _set_k(1)),
+    "wear_1": ("stage-1 pinion wear ratio delta/L_CD", "-", lambda t: WEAR_MAX * jax.nn.sigmoid(t), _logit_wear,
+               _set_wear(0)),
+    "wear_2": ("stage-2 pinion wear ratio delta/L_CD", "-", lambda t: WEAR_MAX * jax.nn.sigmoid(t), _logit_wear,
+               _set_wear(1)),
+    "gain_db": ("sensor gain / transfer-path factor", "dB", lambda t: t, float, _set_gain),
 }
 GROUPS = {"stiffness": ("stiffness_1", "stiffness_2"), "wear": ("wear_1",)}
 
@@ -113,7 +114,6 @@ class Problem:
 
     def __init__(self, gearbox, targets: Targets, names, settings: Settings = Settings(), priors=None):
         self.gearbox, self.targets, self.names, self.settings = gearbox, targets, expand(names), settings
-        self.adjoint = "forward"  # jax.jacfwd (Levenberg-Marquardt); fit() switches it for the optax methods
         self.start = start_values(gearbox, self.names)
         self.priors = dict(priors or {})
         for n in self.priors:
@@ -126,20 +126,18 @@ class Problem:
         self._ops = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *self.ops)
         fs = 1.0 / (4.0 * settings.dt)
         for k in range(len(t)):
-            sp = float(t.operating_points[t.op_index[k], 0]) / 60.0
-            st = gearbox.stages[0]
-            z = st.z_p if t.stage[k] == 1 else gearbox.stages[1].z_p * st.z_p / st.z_g
-            f = t.harmonic[k] * z * sp
+            f_mesh, _ = frequencies(gearbox, self.ops[t.op_index[k]].speed)
+            f = t.harmonic[k] * float(f_mesh[t.stage[k] - 1])
             if f >= fs / 2:
                 raise ValueError(f"target {k + 1}: harmonic {t.harmonic[k]} of stage {t.stage[k]} at {f:.0f} Hz is above "
                                  f"the simulation's Nyquist frequency {fs / 2:.0f} Hz (dt = {settings.dt:g} s); "
                                  "the model does not produce it")
 
     def physical(self, theta) -> dict:
-        return {n: PARAMETERS[n][2](theta[i], self.start[n]) for i, n in enumerate(self.names)}
+        return {n: PARAMETERS[n][2](theta[i]) for i, n in enumerate(self.names)}
 
     def theta0(self):
-        return jnp.array([PARAMETERS[n][3](self.start[n], None) for n in self.names])
+        return jnp.array([PARAMETERS[n][3](self.start[n]) for n in self.names])
 
     def model(self, theta):
         gb = self.gearbox
@@ -147,30 +145,29 @@ class Problem:
             gb = PARAMETERS[n][4](gb, v)
         return gb
 
-    def amplitudes(self, theta):
-        """Model amplitudes at every target (N,)."""
+    def amplitudes(self, theta, adjoint: str = "forward"):
+        """Model amplitudes at every target (N,) and whether any simulation failed.
+        `adjoint`: "forward" for `jax.jacfwd`, "reverse" for `jax.grad` (`simulate`)."""
         gb = self.model(theta)
         s = self.settings
         hs, sbs = tuple(range(1, self.H + 1)), tuple(range(1, self.K + 1))
 
         def one(op):
-            r = simulate(gb, op, duration=s.duration, settle=s.settle, dt=s.dt, adjoint=self.adjoint, throw=False)
+            r = simulate(gb, op, duration=s.duration, settle=s.settle, dt=s.dt, adjoint=adjoint, throw=False)
             ml = mesh_lines(r, harmonics=hs, sidebands=sbs)
             return ml.harmonics, ml.sidebands, r.status
 
         H, S, status = jax.vmap(one)(self._ops)
-        self._failed = jnp.any(status != 0)
         t = self.targets
         st, h = jnp.asarray(t.stage - 1), jnp.asarray(t.harmonic - 1)
         sb = np.asarray(t.sideband)
         side = S[t.op_index, st, h, np.maximum(np.abs(sb) - 1, 0), (sb > 0).astype(int)]
-        return jnp.where(jnp.asarray(sb) == 0, H[t.op_index, st, h], side)
+        return jnp.where(jnp.asarray(sb) == 0, H[t.op_index, st, h], side), jnp.any(status != 0)
 
-    def residuals(self, theta):
+    def residuals(self, theta, adjoint: str = "forward"):
         """Weighted dB residuals (N,), then one per prior. A simulation that fails (a trial
         step into an unstable region) gives residuals of 1e3, so the optimiser backs off."""
-        a = self.amplitudes(theta)
-        failed = self._failed
+        a, failed = self.amplitudes(theta, adjoint)
         a = jnp.where(failed, 1.0, a)
         r = (20 * jnp.log10(a) - 20 * jnp.log10(jnp.asarray(self.targets.amplitude))) / jnp.asarray(
             self.targets.uncertainty_db)
@@ -180,8 +177,8 @@ class Problem:
             r = jnp.concatenate([r, jnp.stack([(p[n] - m) / sd for n, (m, sd) in self.priors.items()])])
         return r
 
-    def loss(self, theta):
-        r = self.residuals(theta)
+    def loss(self, theta, adjoint: str = "reverse"):
+        r = self.residuals(theta, adjoint)
         return 0.5 * jnp.sum(r**2)
 
 
@@ -225,7 +222,6 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
     if method not in ("lm", "adam", "lbfgs"):
         raise ValueError(f"method = {method!r} is not known: 'lm', 'adam' or 'lbfgs'")
     theta = problem.theta0() if theta0 is None else jnp.asarray(theta0, dtype=float)
-    problem.adjoint = "forward" if method == "lm" else "reverse"
     res_fn = jax.jit(problem.residuals)
     jac_fn = jax.jit(jax.jacfwd(problem.residuals))
     bar = _bar(progress, max_iter)
@@ -278,8 +274,7 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
             prev = float(value)
         r = res_fn(theta)
         cost = float(0.5 * jnp.sum(r**2))
-    problem.adjoint = "forward"
-    J = jax.jit(jax.jacfwd(problem.residuals))(theta)
+    J = jac_fn(theta)
     se, corr, identifiable, cond = _uncertainty(problem, theta, J)
     values = {n: float(v) for n, v in problem.physical(theta).items()}
     n_t = len(problem.targets)

@@ -27,8 +27,8 @@ def synthetic(thesis):
     gb, _ = thesis
     t0 = table()
     p = Problem(gb, t0, "damping,stiffness,wear")
-    th = jnp.array([PARAMETERS[n][3](TRUTH[n], None) for n in p.names])
-    a = np.asarray(jax.jit(p.amplitudes)(th))
+    th = jnp.array([PARAMETERS[n][3](TRUTH[n]) for n in p.names])
+    a = np.asarray(jax.jit(p.amplitudes)(th)[0])
     noise = np.exp(np.random.default_rng(0).normal(0.0, np.log(1.03), a.size))
     return Problem(gb, dataclasses.replace(t0, amplitude=a * noise), "damping,stiffness,wear")
 
@@ -37,7 +37,7 @@ def synthetic(thesis):
 def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     """1x-3x harmonics of both stages at two speeds, 3 % noise, from the default gearbox.
     Measured: damping 0.060 (truth 0.065), stiffness 1.047 / 0.955 (1.06 / 0.95), wear
-    2.96 % (3 %), 11 Levenberg-Marquardt iterations, about 2.5 min on the 2-core machine.
+    2.96 % (3 %), 11 Levenberg-Marquardt iterations, 1.7-2.4 min on the 2-core machine.
 
     Sidebands are not in these targets: for a healthy or uniformly worn gearbox the model's
     +-f_r lines are window leakage of the harmonics (no tooth-to-tooth variation), and with
@@ -78,3 +78,19 @@ def test_calibration_input_errors(thesis):
         Problem(gb, table(), "damping", priors={"wear_1": (0.0, 0.01)})
     with pytest.raises(ValueError, match="method = 'sgd' is not known"):
         fit(Problem(gb, table(), "damping"), method="sgd")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["adam", "lbfgs"])
+def test_optax_methods_lower_the_loss(thesis, method):
+    """The optax path (reverse-mode gradient) on a one-parameter problem: damping from 0.05
+    towards targets made at 0.065, one speed, 1x-3x harmonics of both stages."""
+    gb, _ = thesis
+    t0 = table(speeds=(1485.0,))
+    p = Problem(gb, t0, "damping")
+    a = np.asarray(jax.jit(p.amplitudes)(jnp.array([np.log(0.065)]))[0])
+    p = Problem(gb, dataclasses.replace(t0, amplitude=a), "damping")
+    res = fit(p, method=method, max_iter=2, learning_rate=0.1, progress=False)
+    assert len(res.history) >= 2 and all(np.isfinite(res.history))
+    assert res.loss < res.history[0]
+    assert abs(res.values["damping"] - 0.065) < abs(0.05 - 0.065)
