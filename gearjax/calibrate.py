@@ -7,6 +7,20 @@ Gaussian priors. The default optimiser is Levenberg-Marquardt on the exact Jacob
 (`jax.jacfwd` through the simulation: with a handful of parameters forward mode costs a
 few forward runs); `method="adam"` or `"lbfgs"` use optax on the same loss.
 
+Lines that are not detected. A target below `detect_ratio` (default 2, 6 dB) times its
+floor is not a measurement of the line but an upper bound on it, and enters the loss one
+sided: `r = max(0, 20 log10 A_model - 20 log10 A_bound) / sigma_dB`, `A_bound =
+detect_ratio * floor`. The floor is the target's `floor` (e.g. a report's `noise_floor`)
+and, for a sideband `i f_m +- k f_r` whose harmonic `i f_m` is also a target, the Hann
+leakage envelope of that measured harmonic at the model's analysis window
+(`spectrum.hann_sidelobe(k f_r * duration)`): the model's line estimator cannot resolve a
+weaker sideband. This matters: the +-f_r sidebands of a healthy or uniformly worn
+gearbox in the model are exactly such leakage (measured at 1485 rpm and the default 0.1 s
+window: 0.97-1.06 times the envelope for stage 1 and 0.14-0.20 times it for stage 2;
+at 1200 rpm the stage-1 sidebands sit near a Hann null at 2.0 bins), and fitting
+them as values puts the optimiser into a wrong minimum (loss 2114 instead of 2.3 in the
+synthetic case, tests/test_calibrate.py).
+
 The result carries the fitted values, standard errors and correlations from the
 Gauss-Newton approximation of the Hessian, `(J^T J)^-1`, the per-target residuals in dB,
 and a warning when the information matrix is near singular (a parameter the targets do
@@ -24,10 +38,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .faults import with_wear
+from .faults import with_breakage, with_wear
 from .gearbox import OperatingPoint
 from .simulate import frequencies, simulate
-from .spectrum import mesh_lines
+from .spectrum import hann_sidelobe, mesh_lines
 from .targets import Targets
 
 WEAR_MAX = 0.3  # wear ratio bound (fraction of L_CD) of the reparametrisation
@@ -57,6 +71,28 @@ def _logit_wear(v):
     return math.log(max(v, 1e-6) / (WEAR_MAX - v))
 
 
+BREAKAGE_MAX = 0.95  # breakage severity bound of the reparametrisation
+
+
+def _set_breakage(j):
+    def f(gb, x):
+        br = gb.stages[j].breakage
+        if br is None:
+            raise ValueError(f"breakage_{j + 1} is fitted but stage {j + 1} of the gearbox has no tooth breakage: set "
+                             "breakage = \"MODE:SEVERITY[:pinion|gear[:TOOTH]]\" in its [[stage]] table (the mode, gear "
+                             "and tooth are held; the severity is fitted)")
+        return with_breakage(gb, eqx.tree_at(lambda b: b.severity, br, x), j + 1)
+    return f
+
+
+def _set_bearings(gb, x):
+    return eqx.tree_at(lambda g: tuple(b.stiffness for b in g.bearings), gb, tuple(b.stiffness * x for b in gb.bearings))
+
+
+def _logit_breakage(v):
+    return math.log(max(v, 1e-6) / (BREAKAGE_MAX - v))
+
+
 #: name: (description, unit, to_physical(theta), from_physical(value), apply(gearbox, value))
 PARAMETERS = {
     "damping": ("mesh damping ratio (both stages)", "-", jnp.exp, math.log, _set_damping),
@@ -66,13 +102,20 @@ PARAMETERS = {
                _set_wear(0)),
     "wear_2": ("stage-2 pinion wear ratio delta/L_CD", "-", lambda t: WEAR_MAX * jax.nn.sigmoid(t), _logit_wear,
                _set_wear(1)),
+    "breakage_1": ("stage-1 tooth breakage severity", "-", lambda t: BREAKAGE_MAX * jax.nn.sigmoid(t),
+                   _logit_breakage, _set_breakage(0)),
+    "breakage_2": ("stage-2 tooth breakage severity", "-", lambda t: BREAKAGE_MAX * jax.nn.sigmoid(t),
+                   _logit_breakage, _set_breakage(1)),
+    "bearing_stiffness": ("all bearing stiffnesses / start values", "-", jnp.exp, math.log, _set_bearings),
     "gain_db": ("sensor gain / transfer-path factor", "dB", lambda t: t, float, _set_gain),
 }
-GROUPS = {"stiffness": ("stiffness_1", "stiffness_2"), "wear": ("wear_1",)}
+GROUPS = {"stiffness": ("stiffness_1", "stiffness_2"), "wear": ("wear_1",), "breakage": ("breakage_1",),
+          "gain": ("gain_db",), "bearing": ("bearing_stiffness",)}
 
 
 def expand(names) -> tuple:
-    """Parameter names, with groups expanded (`stiffness` = both stages, `wear` = stage 1)."""
+    """Parameter names, with groups expanded (`stiffness` = both stages, `wear` = stage 1,
+    `breakage` = stage 1, `gain` = `gain_db`, `bearing` = `bearing_stiffness`)."""
     if isinstance(names, str):
         names = [n.strip() for n in names.split(",") if n.strip()]
     out = []
@@ -89,10 +132,16 @@ def expand(names) -> tuple:
 
 def start_values(gearbox, names) -> dict:
     """Physical start values from the gearbox (stiffness ratios start at 1, gain at 0 dB)."""
-    # a wear ratio of exactly 0 sits where the bounded map has no slope: start at 1 % of L_CD
+    # a wear ratio or severity of exactly 0 sits where the bounded map has no slope: start at 1 %
     vals = {"damping": float(gearbox.stages[0].damping_ratio), "stiffness_1": 1.0, "stiffness_2": 1.0,
             "wear_1": max(float(gearbox.stages[0].wear_depth / gearbox.stages[0].geometry().L_CD), 0.01),
-            "wear_2": max(float(gearbox.stages[1].wear_depth / gearbox.stages[1].geometry().L_CD), 0.01), "gain_db": 0.0}
+            "wear_2": max(float(gearbox.stages[1].wear_depth / gearbox.stages[1].geometry().L_CD), 0.01),
+            "bearing_stiffness": 1.0, "gain_db": 0.0}
+    for j in (0, 1):
+        br = gearbox.stages[j].breakage
+        if f"breakage_{j + 1}" in names:
+            PARAMETERS[f"breakage_{j + 1}"][4](gearbox, 0.1)  # raises when the stage has no breakage
+            vals[f"breakage_{j + 1}"] = max(float(br.severity), 0.01)
     return {n: vals[n] for n in names}
 
 
@@ -110,9 +159,14 @@ class Settings:
 class Problem:
     """A calibration problem: `gearbox` (the start and everything held fixed), `targets`,
     parameter `names`, `settings`, optional Gaussian `priors` {name: (mean, sd)} on the
-    physical values."""
+    physical values, `detect_ratio` (> 1) the factor over a target's floor below which it
+    is an upper bound (module docstring). `upper` (N,) marks those targets, `bound` (N,)
+    their bound."""
 
-    def __init__(self, gearbox, targets: Targets, names, settings: Settings = Settings(), priors=None):
+    def __init__(self, gearbox, targets: Targets, names, settings: Settings = Settings(), priors=None,
+                 detect_ratio: float = 2.0):
+        if not (isinstance(detect_ratio, (int, float)) and math.isfinite(detect_ratio) and detect_ratio >= 1):
+            raise ValueError(f"detect_ratio = {detect_ratio!r}: must be a number >= 1")
         self.gearbox, self.targets, self.names, self.settings = gearbox, targets, expand(names), settings
         self.start = start_values(gearbox, self.names)
         self.priors = dict(priors or {})
@@ -132,12 +186,41 @@ class Problem:
                 raise ValueError(f"target {k + 1}: harmonic {t.harmonic[k]} of stage {t.stage[k]} at {f:.0f} Hz is above "
                                  f"the simulation's Nyquist frequency {fs / 2:.0f} Hz (dt = {settings.dt:g} s); "
                                  "the model does not produce it")
+        self.detect_ratio = float(detect_ratio)
+        self.floor = self._floors()
+        with np.errstate(invalid="ignore"):
+            self.upper = np.asarray(t.amplitude < self.detect_ratio * self.floor)
+        self.bound = np.where(self.upper, self.detect_ratio * np.nan_to_num(self.floor, nan=0.0), np.nan)
+
+    def _floors(self):
+        """Per target: the larger of its given floor and, for a sideband, the Hann leakage
+        envelope of its measured harmonic at the model's window (NaN: no floor known)."""
+        t = self.targets
+        floor = np.array(t.floor, dtype=float)
+        key = {(int(o), int(s), int(h)): a for o, s, h, a, sb in zip(t.op_index, t.stage, t.harmonic, t.amplitude,
+                                                                     t.sideband) if sb == 0}
+        for k in range(len(t)):
+            if t.sideband[k] == 0 or (t.op_index[k], t.stage[k], t.harmonic[k]) not in key:
+                continue
+            _, f_shaft = frequencies(self.gearbox, self.ops[t.op_index[k]].speed)
+            d = abs(int(t.sideband[k])) * float(f_shaft[t.stage[k] - 1]) * self.settings.duration
+            leak = key[(t.op_index[k], t.stage[k], t.harmonic[k])] * float(hann_sidelobe(d))
+            floor[k] = leak if not np.isfinite(floor[k]) else max(floor[k], leak)
+        return floor
 
     def physical(self, theta) -> dict:
         return {n: PARAMETERS[n][2](theta[i]) for i, n in enumerate(self.names)}
 
     def theta0(self):
         return jnp.array([PARAMETERS[n][3](self.start[n]) for n in self.names])
+
+    def theta_of(self, values: dict):
+        """Unconstrained coordinates of physical `values` {name: value} (e.g. `Result.values`)."""
+        return jnp.array([PARAMETERS[n][3](values[n]) for n in self.names])
+
+    def fitted_gearbox(self, result):
+        """The gearbox with `result`'s fitted values applied."""
+        return self.model(self.theta_of(result.values))
 
     def model(self, theta):
         gb = self.gearbox
@@ -167,15 +250,21 @@ class Problem:
     def residuals(self, theta, adjoint: str = "forward"):
         """Weighted dB residuals (N,), then one per prior. A simulation that fails (a trial
         step into an unstable region) gives residuals of 1e3, so the optimiser backs off."""
+        return self.residuals_and_amplitudes(theta, adjoint)[0]
+
+    def residuals_and_amplitudes(self, theta, adjoint: str = "forward"):
+        """`(residuals, model amplitudes (N,))` from one set of simulations."""
         a, failed = self.amplitudes(theta, adjoint)
+        a_model = a
         a = jnp.where(failed, 1.0, a)
-        r = (20 * jnp.log10(a) - 20 * jnp.log10(jnp.asarray(self.targets.amplitude))) / jnp.asarray(
-            self.targets.uncertainty_db)
+        ref = np.where(self.upper, self.bound, self.targets.amplitude)
+        r = (20 * jnp.log10(a) - 20 * jnp.log10(jnp.asarray(ref))) / jnp.asarray(self.targets.uncertainty_db)
+        r = jnp.where(jnp.asarray(self.upper), jnp.maximum(r, 0.0), r)
         r = jnp.where(failed, 1e3, r)
         if self.priors:
             p = self.physical(theta)
             r = jnp.concatenate([r, jnp.stack([(p[n] - m) / sd for n, (m, sd) in self.priors.items()])])
-        return r
+        return r, jnp.where(failed, jnp.nan, a_model)
 
     def loss(self, theta, adjoint: str = "reverse"):
         r = self.residuals(theta, adjoint)
@@ -186,7 +275,10 @@ class Problem:
 class Result:
     """`values` and `std_errors` (physical, by name), `correlation` (n x n), `residuals_db`
     (per target, model - measured), `loss`, `iterations`, `history` (loss per iteration),
-    `identifiable` (False when the information matrix is near singular) and `message`."""
+    `identifiable` (False when the information matrix is near singular), `message`,
+    `upper` (per target: True where the target is an upper bound, not a detection) and
+    `starts` (final loss of each start of a multi-start fit), `determined` (by name,
+    `Information`) and `amplitudes` (the fitted model's amplitude at every target)."""
 
     names: tuple
     values: dict
@@ -198,33 +290,146 @@ class Result:
     history: list
     identifiable: bool
     message: str
+    upper: np.ndarray = None
+    starts: list = dataclasses.field(default_factory=list)
+    determined: dict = dataclasses.field(default_factory=dict)
+    amplitudes: np.ndarray = None
 
 
-def _uncertainty(problem, theta, J):
+#: a parameter counts as determined by the targets when its standard error in the
+#: unconstrained coordinate is below this (0.5: a factor e^0.5 = 1.65 for the log-mapped
+#: parameters; dB for the gain)
+DETERMINED_SE = {"gain_db": 3.0}
+DEFAULT_DETERMINED_SE = 0.5
+
+
+@dataclasses.dataclass
+class Information:
+    """Gauss-Newton uncertainty at a point: `std_errors` (physical, by name), `correlation`,
+    `determined` (by name: the unconstrained standard error is under `DETERMINED_SE`),
+    `condition` (of J^T J) and `identifiable` (well conditioned and all determined)."""
+
+    std_errors: dict
+    correlation: np.ndarray
+    determined: dict
+    condition: float
+    identifiable: bool
+
+    def undetermined(self) -> list:
+        return [n for n, ok in self.determined.items() if not ok]
+
+
+def information(problem: Problem, theta=None, J=None) -> Information:
+    """Standard errors and correlations from `(J^T J)^-1` at `theta` (default: the start),
+    `J` the Jacobian of the weighted residuals (computed when not given). Use it before
+    measuring to see which parameters a set of targets can determine (experimental design)."""
+    theta = problem.theta0() if theta is None else jnp.asarray(theta, dtype=float)
+    if J is None:
+        J = jax.jit(jax.jacfwd(problem.residuals))(theta)
     JtJ = np.asarray(J.T @ J)
     w, V = np.linalg.eigh(JtJ)
-    cond = w.max() / max(w.min(), 1e-300)
-    identifiable = bool(w.min() > 1e-10 * max(w.max(), 1e-300) and cond < 1e10)
+    cond = float(w.max() / max(w.min(), 1e-300))
+    well = bool(w.min() > 1e-10 * max(w.max(), 1e-300) and cond < 1e10)
     cov_t = V @ np.diag(1.0 / np.maximum(w, 1e-300)) @ V.T
+    se_t = np.sqrt(np.maximum(np.diag(cov_t), 0.0))
+    determined = {n: bool(well and se_t[i] < DETERMINED_SE.get(n, DEFAULT_DETERMINED_SE))
+                  for i, n in enumerate(problem.names)}
     # delta method to physical values
     d = np.asarray(jax.jacfwd(lambda t: jnp.stack(list(problem.physical(t).values())))(theta))
     cov = d @ cov_t @ d.T
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     corr = cov / np.outer(np.maximum(se, 1e-300), np.maximum(se, 1e-300))
-    return se, corr, identifiable, cond
+    return Information(dict(zip(problem.names, se.tolist())), corr, determined, cond,
+                       well and all(determined.values()))
 
 
 def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1e-6, theta0=None,
-        learning_rate: float = 0.05, progress: bool = True) -> Result:
-    """Fit `problem`. `method`: "lm" (Levenberg-Marquardt on `jax.jacfwd`), "adam" or
+        learning_rate: float = 0.05, progress: bool = True, starts: int = 1, spread: float = 0.5,
+        seed: int = 0, hold_first=("damping",)) -> Result:
+    """Fit `problem`. `method`: "lm" (Levenberg-Marquardt on `jax.jacfwd`), "adam" (with an
+    exponentially decaying learning rate from `learning_rate`, halved every 50 steps) or
     "lbfgs" (optax, on `jax.value_and_grad`). Stops when the relative loss change falls
-    below `tol` or after `max_iter` iterations."""
+    below `tol` or after `max_iter` iterations.
+
+    `starts` > 1 runs a multi-start: the first from `theta0` (default: the gearbox's
+    values), the others from points drawn (seed `seed`) around it with a standard deviation
+    of `spread` in the unconstrained coordinates (a factor of about e^0.5 = 1.65 for the
+    log-mapped parameters); the result is the lowest loss, `Result.starts` lists all. The
+    compiled residual and Jacobian are shared by the starts.
+
+    `hold_first` (default `("damping",)`): when these are fitted together with others, each
+    start first fits the others with these held at their start values, then all of them
+    from there. Why damping: the mesh damping shows in the line amplitudes only through a
+    resonance (away from one, below 0.13 dB per e-fold of the damping ratio at 1200-1560
+    rpm for the thesis gearbox, measured with `jax.jacfwd`), and a line on a resonance makes
+    the loss multimodal in damping and stiffness together. Measured on the synthetic case
+    of tests/test_calibrate.py (1485 and 3590 rpm, 3x f_m1 on the 10.4 kHz stage-1 mesh
+    mode): all four parameters at once from the default start stop at loss 536 (damping
+    0.015, the wear stuck at 1.1 %; four starts: 529-545); held first, the fit reaches loss
+    1.80 (the truth gives 2.03) with every parameter within 1.1 % of the truth. Pass
+    `hold_first=()` for a single stage."""
     if method not in ("lm", "adam", "lbfgs"):
         raise ValueError(f"method = {method!r} is not known: 'lm', 'adam' or 'lbfgs'")
-    theta = problem.theta0() if theta0 is None else jnp.asarray(theta0, dtype=float)
-    res_fn = jax.jit(problem.residuals)
+    if not (isinstance(starts, int) and starts >= 1):
+        raise ValueError(f"starts = {starts!r}: must be an integer >= 1")
+    if not (isinstance(max_iter, int) and max_iter >= 1):
+        raise ValueError(f"max_iter = {max_iter!r}: must be an integer >= 1")
+    base = problem.theta0() if theta0 is None else jnp.asarray(theta0, dtype=float)
+    if base.shape != (len(problem.names),):
+        raise ValueError(f"theta0 has shape {base.shape}; expected ({len(problem.names)},) for {problem.names}")
+    ra_fn = jax.jit(problem.residuals_and_amplitudes)
+
+    def res_fn(th):
+        return ra_fn(th)[0]
+
     jac_fn = jax.jit(jax.jacfwd(problem.residuals))
-    bar = _bar(progress, max_iter)
+    rng = np.random.default_rng(seed)
+    runs = []
+    hold = [n for n in problem.names if n in tuple(hold_first)]
+    free = [n for n in problem.names if n not in hold]
+    sub = None
+    if hold and free:
+        sub = Problem(problem.gearbox, problem.targets, free, problem.settings,
+                      {n: v for n, v in problem.priors.items() if n in free}, problem.detect_ratio)
+        sub_res = jax.jit(sub.residuals)
+        sub_jac = jax.jit(jax.jacfwd(sub.residuals))
+        idx = [problem.names.index(n) for n in free]
+    for k in range(starts):
+        th0 = base if k == 0 else base + spread * jnp.asarray(rng.normal(size=base.shape))
+        tag = f" {k + 1}/{starts}" if starts > 1 else ""
+        pre_hist, pre_it = [], 0
+        if sub is not None:
+            bar = _bar(progress, max_iter, f"calibrate{tag}, {'+'.join(hold)} held")
+            # the sub-problem has the same base gearbox, so its coordinates are the full one's
+            th_s, _, _, pre_hist, pre_it = _fit_one(sub, th0[jnp.array(idx)], method, max_iter, tol, learning_rate,
+                                                    sub_res, sub_jac, bar)
+            th0 = th0.at[jnp.array(idx)].set(th_s)
+        bar = _bar(progress, max_iter, f"calibrate{tag}")
+        th, r, cost, hist, it = _fit_one(problem, th0, method, max_iter, tol, learning_rate, res_fn, jac_fn, bar)
+        runs.append((th, r, cost, pre_hist + hist, pre_it + it))
+    best = min(range(starts), key=lambda k: runs[k][2] if math.isfinite(runs[k][2]) else math.inf)
+    theta, r, cost, history, iterations = runs[best]
+    info = information(problem, theta, jac_fn(theta))
+    amplitudes = np.asarray(ra_fn(theta)[1])
+    values = {n: float(v) for n, v in problem.physical(theta).items()}
+    n_t = len(problem.targets)
+    resid_db = np.asarray(r[:n_t]) * problem.targets.uncertainty_db
+    msg = f"{iterations} iterations, loss {cost:.4g}, condition number of J^T J {info.condition:.3g}"
+    if starts > 1:
+        msg += f"; best of {starts} starts (start {best + 1}; losses " + ", ".join(f"{x[2]:.4g}" for x in runs) + ")"
+    if not info.identifiable:
+        bad = info.undetermined()
+        msg += (f"; WARNING: {', '.join(bad) if bad else 'some parameters'} not determined by these targets "
+                "(standard error over a factor 1.65, or a near-singular information matrix; see the correlation "
+                "matrix): do not trust the fitted value")
+        warnings.warn(msg, stacklevel=2)
+    return Result(problem.names, values, info.std_errors, info.correlation, resid_db, cost, iterations,
+                  history, info.identifiable, msg, problem.upper.copy(), [float(x[2]) for x in runs], info.determined,
+                  amplitudes)
+
+
+def _fit_one(problem, theta, method, max_iter, tol, learning_rate, res_fn, jac_fn, bar):
+    """One optimisation from `theta`: `(theta, residuals, loss, history, iterations)`."""
     history = []
     if method == "lm":
         lam = 1e-2
@@ -250,56 +455,60 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
             bar(it, cost)
             if not improved or rel < tol:
                 break
+        bar.close()
+        return theta, r, cost, history, it
+    import optax
+
+    opt = optax.adam(optax.exponential_decay(learning_rate, 50, 0.5)) if method == "adam" else optax.lbfgs()
+    vg = jax.jit(jax.value_and_grad(problem.loss))
+    loss_fn = jax.jit(problem.loss)
+    state = opt.init(theta)
+    prev = None
+    iterations = 0
+    for it in range(1, max_iter + 1):
+        value, grad = vg(theta)
+        if method == "lbfgs":
+            updates, state = opt.update(grad, state, theta, value=value, grad=grad, value_fn=loss_fn)
+        else:
+            updates, state = opt.update(grad, state, theta)
+        theta = optax.apply_updates(theta, updates)
+        history.append(float(value))
+        bar(it, float(value))
         iterations = it
-    else:
-        import optax
-
-        opt = optax.adam(optax.exponential_decay(learning_rate, 50, 0.5)) if method == "adam" else optax.lbfgs()
-        vg = jax.jit(jax.value_and_grad(problem.loss))
-        state = opt.init(theta)
-        prev = None
-        iterations = 0
-        for it in range(1, max_iter + 1):
-            value, grad = vg(theta)
-            if method == "lbfgs":
-                updates, state = opt.update(grad, state, theta, value=value, grad=grad, value_fn=problem.loss)
-            else:
-                updates, state = opt.update(grad, state, theta)
-            theta = optax.apply_updates(theta, updates)
-            history.append(float(value))
-            bar(it, float(value))
-            iterations = it
-            if prev is not None and abs(prev - float(value)) < tol * max(abs(prev), 1e-300):
-                break
-            prev = float(value)
-        r = res_fn(theta)
-        cost = float(0.5 * jnp.sum(r**2))
-    J = jac_fn(theta)
-    se, corr, identifiable, cond = _uncertainty(problem, theta, J)
-    values = {n: float(v) for n, v in problem.physical(theta).items()}
-    n_t = len(problem.targets)
-    resid_db = np.asarray(r[:n_t]) * problem.targets.uncertainty_db
-    msg = f"{iterations} iterations, loss {cost:.4g}, condition number of J^T J {cond:.3g}"
-    if not identifiable:
-        msg += ("; WARNING: the information matrix is near singular: some parameters are not determined by these "
-                "targets (see the correlation matrix); their standard errors are not meaningful")
-        warnings.warn(msg, stacklevel=2)
-    return Result(problem.names, values, dict(zip(problem.names, se.tolist())), corr, resid_db, cost, iterations,
-                  history, identifiable, msg)
+        if prev is not None and abs(prev - float(value)) < tol * max(abs(prev), 1e-300):
+            break
+        prev = float(value)
+    bar.close()
+    r = res_fn(theta)
+    return theta, r, float(0.5 * jnp.sum(r**2)), history, iterations
 
 
-def _bar(progress, total):
-    if not progress:
-        return lambda it, loss: None
-    try:
+class _NoBar:
+    def __call__(self, it, loss):
+        pass
+
+    def close(self):
+        pass
+
+
+class _Bar:
+    def __init__(self, total, desc):
         from tqdm import tqdm
-    except ImportError:
-        return lambda it, loss: None
-    pb = tqdm(total=total, desc="calibrate", leave=False)
 
-    def update(it, loss):
-        pb.update(1)
-        pb.set_postfix(loss=f"{loss:.4g}")
-        if it >= total:
-            pb.close()
-    return update
+        self.pb = tqdm(total=total, desc=desc, leave=False)
+
+    def __call__(self, it, loss):
+        self.pb.update(1)
+        self.pb.set_postfix(loss=f"{loss:.4g}")
+
+    def close(self):
+        self.pb.close()
+
+
+def _bar(progress, total, desc="calibrate"):
+    if not progress:
+        return _NoBar()
+    try:
+        return _Bar(total, desc)
+    except ImportError:
+        return _NoBar()

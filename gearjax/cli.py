@@ -1,4 +1,4 @@
-"""Command line: `gearjax geometry`, `gearjax simulate`, `gearjax spectrum`, `gearjax modes`."""
+"""Command line: `gearjax geometry`, `simulate`, `spectrum`, `modes`, `calibrate`."""
 
 from __future__ import annotations
 
@@ -293,6 +293,171 @@ def cmd_spectrum(args):
     print_lines(rep, f"channel {rec.names[0]}")
 
 
+def calibration_report(problem, res) -> dict:
+    """The `gearjax calibrate --json` layout: fitted values, standard errors, whether each is
+    determined, the correlation matrix and one row per target (measured, fitted, residual)."""
+    from .calibrate import PARAMETERS
+
+    t = problem.targets
+    a = res.amplitudes
+    rows = []
+    for k in range(len(t)):
+        sp, ld, tc = (float(x) for x in t.operating_points[t.op_index[k]])
+        rows.append({"speed_rpm": sp, "load_nm": ld, "oil_temp_c": tc, "stage": int(t.stage[k]),
+                     "harmonic": int(t.harmonic[k]), "sideband": int(t.sideband[k]),
+                     "measured": float(t.amplitude[k]), "fitted": float(a[k]),
+                     "residual_db": float(res.residuals_db[k]), "upper_bound": bool(res.upper[k])})
+    return {
+        "parameters": {n: {"value": res.values[n], "std_error": res.std_errors[n], "determined": res.determined[n],
+                           "description": PARAMETERS[n][0], "unit": PARAMETERS[n][1]} for n in res.names},
+        "correlation": np.asarray(res.correlation).tolist(),
+        "loss": res.loss, "iterations": res.iterations, "history": res.history, "starts": res.starts,
+        "identifiable": res.identifiable, "message": res.message, "targets": rows,
+    }
+
+
+def plot_calibration(path, rep: dict):
+    """Measured against fitted amplitude of every target, one panel per operating point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ops = sorted({(r["speed_rpm"], r["load_nm"], r["oil_temp_c"]) for r in rep["targets"]})
+    fig, axes = plt.subplots(len(ops), 1, figsize=(9, 2.8 * len(ops)), squeeze=False)
+    for ax, op in zip(axes[:, 0], ops):
+        rows = [r for r in rep["targets"] if (r["speed_rpm"], r["load_nm"], r["oil_temp_c"]) == op]
+        x = np.arange(len(rows))
+        lab = [f"{r['stage']}:{r['harmonic']}x" + ("" if r["sideband"] == 0 else f"{r['sideband']:+d}") for r in rows]
+        m = np.array([r["measured"] for r in rows])
+        f = np.array([r["fitted"] for r in rows])
+        up = np.array([r["upper_bound"] for r in rows])
+        ax.semilogy(x[~up], m[~up], "ko", label="measured")
+        if up.any():
+            ax.semilogy(x[up], m[up], "kv", mfc="none", label="measured, below floor (upper bound)")
+        ax.semilogy(x, f, "r_", ms=14, mew=2, label="fitted model")
+        ax.set_xticks(x, lab, rotation=90, fontsize=7)
+        ax.set_ylabel("amplitude")
+        ax.set_title(f"{op[0]:.0f} rpm, {op[1]:.0f} N m, {op[2]:.0f} degC", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    axes[-1, 0].set_xlabel("stage : harmonic, sideband order")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def cmd_calibrate(args):
+    from .calibrate import Problem, Settings, expand, fit
+    from .targets import TargetsError, load_targets
+
+    gb, _ = _load(args)
+    try:
+        names = expand(args.fit)
+        targets = load_targets(args.targets, load_nm=args.load_nm, oil_temp_c=args.oil_temp_c)
+        problem = Problem(gb, targets, names, Settings(settle=args.settle, duration=args.duration, dt=args.dt),
+                          detect_ratio=args.detect_ratio)
+    except (TargetsError, ValueError) as e:
+        sys.exit(f"gearjax: error: {e}")
+    t0 = time.perf_counter()
+    res = fit(problem, method=args.method, max_iter=args.max_iter, starts=args.starts, progress=not args.no_progress)
+    rep = calibration_report(problem, res)
+    rep["seconds"] = time.perf_counter() - t0
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rep, f, indent=1)
+    if args.plot:
+        plot_calibration(args.plot, rep)
+    print(f"calibrated {', '.join(res.names)} on {len(targets)} targets ({args.targets}) in {rep['seconds']:.1f} s")
+    print(res.message)
+    print(f"{'parameter':<18} {'value':>12} {'std error':>12}  determined")
+    for n, p in rep["parameters"].items():
+        print(f"{n:<18} {p['value']:12.5g} {p['std_error']:12.3g}  {'yes' if p['determined'] else 'NO'}   {p['unit']}")
+    print(f"{'rpm':>6} {'stage':>5} {'line':>6} {'measured':>11} {'fitted':>11} {'resid dB':>9}")
+    for r in rep["targets"]:
+        line = f"{r['harmonic']}x" + ("" if r["sideband"] == 0 else f"{r['sideband']:+d}")
+        flag = "  (upper bound)" if r["upper_bound"] else ""
+        print(f"{r['speed_rpm']:6.0f} {r['stage']:5d} {line:>6} {r['measured']:11.4g} {r['fitted']:11.4g} "
+              f"{r['residual_db']:9.2f}{flag}")
+
+
+SWEEP_FLAGS = ("wear_ratio", "wear_ratio_2", "breakage", "breakage_2", "speed_rpm", "load_nm", "oil_temp_c", "damping",
+               "stiffness_1", "stiffness_2", "bearing_stiffness")
+
+
+def cmd_sweep(args):
+    from .sweep import Settings, SweepError, parse_range, sweep
+
+    gb, op = _load(args)
+    try:
+        grid = {n: parse_range(getattr(args, n), "--" + n.replace("_", "-")) for n in SWEEP_FLAGS
+                if getattr(args, n) is not None}
+        if not grid:
+            raise SweepError("nothing to sweep: give at least one of " + ", ".join("--" + n.replace("_", "-")
+                                                                                   for n in SWEEP_FLAGS))
+        client = None
+        if args.scheduler:
+            from distributed import Client
+
+            client = Client(args.scheduler)
+        t0 = time.perf_counter()
+        ds = sweep(gb, op, grid=grid, settings=Settings(duration=args.duration, settle=args.settle, dt=args.dt),
+                   chunk=args.chunk, out=args.out, resume=args.resume, overwrite=args.overwrite, client=client,
+                   progress=not args.no_progress, gearbox_file=args.config)
+    except (SweepError, ValueError) as e:
+        sys.exit(f"gearjax: error: {e}")
+    except KeyboardInterrupt:
+        sys.exit(f"gearjax: interrupted; the finished chunks are kept in {args.out}.parts: rerun with --resume")
+    n = int(ds.status.size)
+    bad = int((ds.status != 0).sum())
+    print(f"gearjax: {n} points in {time.perf_counter() - t0:.1f} s, {bad} failed; saved {args.out}")
+
+
+def cmd_sweep_plot(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import xarray as xr
+
+    try:
+        ds = xr.load_dataset(args.file, engine="zarr" if str(args.file).endswith(".zarr") else None)
+    except (OSError, ValueError) as e:
+        sys.exit(f"gearjax: error: {args.file}: cannot read a sweep ({e})")
+    swept = ds.attrs.get("swept", "").split()
+    if not swept or "point" in ds.dims:
+        sys.exit(f"gearjax: error: {args.file}: sweep-plot draws grid sweeps (parameters as dimensions)")
+    x = args.x or swept[0]
+    if x not in swept:
+        sys.exit(f"gearjax: error: --x {x!r} is not a swept parameter of {args.file} ({swept})")
+    others = [n for n in swept if n != x]
+    h = ds.harmonic_amplitude.stack(curve=others) if others else ds.harmonic_amplitude.expand_dims(curve=[0])
+    sb = ds.sideband_amplitude.isel(order=0).mean("side")
+    sb = sb.stack(curve=others) if others else sb.expand_dims(curve=[0])
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    xs = ds[x].values
+    unit = ds[x].attrs.get("units", "")
+    for j, stage in enumerate(ds.stage.values):
+        for c in range(h.sizes["curve"]):
+            lab = "" if not others else ", ".join(f"{n}={v:g}" for n, v in zip(others, np.atleast_1d(h.curve.values[c])))
+            for i, hh in enumerate(ds.harmonic.values):
+                axes[0, j].plot(xs, h.sel(stage=stage, harmonic=hh).isel(curve=c), marker="o", ms=3,
+                                label=f"{hh}x f_m{stage}" + (f" ({lab})" if lab else ""))
+                axes[1, j].plot(xs, sb.sel(stage=stage, harmonic=hh).isel(curve=c), marker="o", ms=3,
+                                label=f"{hh}x f_m{stage} +- f_r" + (f" ({lab})" if lab else ""))
+        axes[0, j].set_title(f"stage {stage}: mesh harmonics")
+        axes[1, j].set_title(f"stage {stage}: first sidebands (mean of lower and upper)")
+        axes[1, j].set_xlabel(f"{x} ({unit})")
+        for ax in axes[:, j]:
+            ax.set_ylabel("amplitude (m/s^2)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=6)
+    fig.suptitle(f"{args.file}: line amplitudes against {x}")
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=120)
+    print(f"gearjax: saved {args.out}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="gearjax", description="Differentiable two-stage helical gearbox vibration model")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -324,6 +489,54 @@ def main(argv=None):
     p.add_argument("--config", help="gearbox TOML file (default: the embedded thesis gearbox)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_modes)
+    p = sub.add_parser("sweep", help="simulate a grid of parameters (vmapped chunks, resumable, optional Dask)",
+                       description="Cartesian sweep of the given parameters; each takes START:STOP:NUM (inclusive) "
+                       "or a list a,b,c. Results (mesh harmonics, sidebands, RMS, status per point) go to a NetCDF "
+                       "(.nc) or Zarr (.zarr) file; finished chunks are kept in OUT.parts until the end, so an "
+                       "interrupted sweep continues with --resume.")
+    p.add_argument("--config", help="gearbox TOML file (default: the embedded thesis gearbox)")
+    from .sweep import PARAMETERS as _SP
+
+    for n in SWEEP_FLAGS:
+        p.add_argument("--" + n.replace("_", "-"), metavar="RANGE", help=f"{_SP[n][0]} ({_SP[n][1]})")
+    p.add_argument("--out", required=True, help="output file (.nc or .zarr)")
+    p.add_argument("--chunk", type=int, help="points per vmapped batch (default: bounded to about 1 GiB)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address (tcp://host:8786)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from OUT.parts")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
+    p.add_argument("--duration", type=float, default=0.1, help="analysed duration per point (s, default 0.1)")
+    p.add_argument("--settle", type=float, default=0.05, help="discarded start-up per point (s, default 0.05)")
+    p.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("sweep-plot", help="plot harmonic and sideband amplitudes of a sweep file")
+    p.add_argument("file", help="a file written by gearjax sweep")
+    p.add_argument("--x", help="swept parameter on the x axis (default: the first)")
+    p.add_argument("--out", required=True, help="output PNG")
+    p.set_defaults(func=cmd_sweep_plot)
+    p = sub.add_parser("calibrate", help="fit model parameters to measured line amplitudes",
+                       description="Fit named parameters (damping, stiffness, stiffness_1, stiffness_2, wear, wear_1, "
+                       "wear_2, breakage, breakage_1, breakage_2, bearing, gain) of the gearbox to target amplitudes "
+                       "(a gearjax simulate/spectrum JSON report, {'reports': [...]}, {'targets': [...]} or CSV; see "
+                       "gearjax.targets) by Levenberg-Marquardt on dB residuals; prints the values, their standard "
+                       "errors and the residual of every target.")
+    p.add_argument("--config", help="gearbox TOML file: the start and everything held fixed (default: thesis gearbox)")
+    p.add_argument("--targets", required=True, help="target file (.json or .csv)")
+    p.add_argument("--fit", required=True, help="comma-separated parameters, e.g. damping,stiffness,wear")
+    p.add_argument("--method", choices=("lm", "adam", "lbfgs"), default="lm", help="optimiser (default lm)")
+    p.add_argument("--max-iter", type=int, default=30, help="iteration budget per start (default 30)")
+    p.add_argument("--starts", type=int, default=1, help="multi-start: number of starts (default 1)")
+    p.add_argument("--detect-ratio", type=float, default=2.0,
+                   help="targets under this factor times their floor are upper bounds (default 2)")
+    p.add_argument("--load-nm", type=float, help="output-shaft load (N m) for spectrum reports that lack it")
+    p.add_argument("--oil-temp-c", type=float, help="oil temperature (degC) for spectrum reports that lack it")
+    p.add_argument("--duration", type=float, default=0.1, help="analysed duration per evaluation (s, default 0.1)")
+    p.add_argument("--settle", type=float, default=0.05, help="discarded start-up per evaluation (s, default 0.05)")
+    p.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
+    p.add_argument("--json", metavar="OUT", help="write the result as JSON to OUT")
+    p.add_argument("--plot", metavar="OUT.png", help="plot measured against fitted amplitudes")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_calibrate)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
                        description="Mesh lines of one channel of a recording (text/csv, .zip, .npy, .npz, .mat; "
                        "see gearjax.recording), in the layout of `gearjax simulate --json`. With a tachometer the "

@@ -111,6 +111,17 @@ def line_amplitude(x, fs, f, nperseg=None, overlap: float = 0.5):
     return jnp.sqrt(p + 1e-300)
 
 
+def hann_sidelobe(d):
+    """Envelope of the Hann window's leakage, relative to the line itself, at `d` bins from
+    a line: `1 / (pi d |d^2 - 1|)` beyond the main lobe (`d >= 2`; it bounds
+    `|sin(pi d)| / (pi d |d^2 - 1|)`, the exact leakage, from above and is -32 dB at 2.5
+    bins, -45 dB at 4), and 1 inside it (`d < 2`: the two lines are not resolved)."""
+    d = np.abs(np.asarray(d, dtype=float))
+    with np.errstate(divide="ignore"):
+        env = 1.0 / (np.pi * np.maximum(d, 2.0) * np.abs(np.maximum(d, 2.0) ** 2 - 1.0))
+    return np.where(d < 2.0, 1.0, env)
+
+
 def noise_floor(x, fs, f, band, guard_bins: float = 3.0, nperseg=None, overlap: float = 0.5):
     """Noise floor next to the line at `f` (Hz): the median of the segment-averaged
     amplitude spectrum (`welch_spectrum`) over the bins `guard_bins * fs/nperseg <=

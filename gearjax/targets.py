@@ -12,7 +12,12 @@ sideband j (0 = the harmonic itself, -k / +k = the k-th lower / upper sideband
 - `{"targets": [{"speed_rpm", "load_nm", "oil_temp_c", "stage", "harmonic", "sideband",
   "amplitude", "uncertainty_db"?}, ...]}`;
 - CSV with the header `speed_rpm,load_nm,oil_temp_c,stage,harmonic,sideband,amplitude`
-  and optionally `uncertainty_db`.
+  and optionally `uncertainty_db`, `floor`.
+
+`floor` (optional, > 0, units of the amplitude) is the level below which the line cannot
+be told from noise or from the leakage of a neighbouring line (a report's `noise_floor`
+fills it in). A target below `detect_ratio` times its floor is a non-detection and the fit
+uses it as an upper bound only (`gearjax.calibrate.Problem`).
 
 Every problem raises `TargetsError` naming the file, the entry and what is allowed.
 """
@@ -28,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 ROW_KEYS = ("speed_rpm", "load_nm", "oil_temp_c", "stage", "harmonic", "sideband", "amplitude")
-OPTIONAL_KEYS = ("uncertainty_db",)
+OPTIONAL_KEYS = ("uncertainty_db", "floor")
 DEFAULT_UNCERTAINTY_DB = 1.0
 
 
@@ -50,6 +55,11 @@ class Targets:
     amplitude: np.ndarray
     uncertainty_db: np.ndarray
     source: str = ""
+    floor: np.ndarray | None = None  # (N,), NaN where not known
+
+    def __post_init__(self):
+        if self.floor is None:
+            object.__setattr__(self, "floor", np.full(len(self.amplitude), np.nan))
 
     def __len__(self):
         return len(self.amplitude)
@@ -75,6 +85,15 @@ def _validate_row(r: dict, where: str):
                            "(the fit works on log amplitudes)")
     if not (math.isfinite(unc) and unc > 0):
         raise TargetsError(f"{where}: uncertainty_db = {r.get('uncertainty_db')!r} must be a finite number > 0")
+    fl = r.get("floor")
+    if fl is not None:
+        try:
+            fl = float(fl)
+        except (TypeError, ValueError):
+            raise TargetsError(f"{where}: floor = {fl!r} must be a number") from None
+        if not (math.isfinite(fl) and fl > 0):
+            raise TargetsError(f"{where}: floor = {r['floor']!r} must be a finite number > 0 (or left out)")
+    vals["floor"] = math.nan if fl is None else fl
     if vals["stage"] not in (1.0, 2.0):
         raise TargetsError(f"{where}: stage = {r['stage']!r} is not allowed: the model has stages 1 and 2")
     h, sb = vals["harmonic"], vals["sideband"]
@@ -93,18 +112,19 @@ def targets_from_rows(rows, source: str = "targets") -> Targets:
     """Build and validate a `Targets` from dicts with the keys of the module docstring."""
     if not rows:
         raise TargetsError(f"{source}: no targets")
-    ops, op_index, cols = [], [], {k: [] for k in ("stage", "harmonic", "sideband", "amplitude", "unc")}
+    ops, op_index, cols = [], [], {k: [] for k in ("stage", "harmonic", "sideband", "amplitude", "floor", "unc")}
     for n, r in enumerate(rows):
         vals, unc = _validate_row(r, f"{source}: target {n + 1}")
         op = (vals["speed_rpm"], vals["load_nm"], vals["oil_temp_c"])
         if op not in ops:
             ops.append(op)
         op_index.append(ops.index(op))
-        for k in ("stage", "harmonic", "sideband", "amplitude"):
+        for k in ("stage", "harmonic", "sideband", "amplitude", "floor"):
             cols[k].append(vals[k])
         cols["unc"].append(unc)
     return Targets(np.array(ops), np.array(op_index), np.array(cols["stage"], int), np.array(cols["harmonic"], int),
-                   np.array(cols["sideband"], int), np.array(cols["amplitude"]), np.array(cols["unc"]), source)
+                   np.array(cols["sideband"], int), np.array(cols["amplitude"]), np.array(cols["unc"]), source,
+                   np.array(cols["floor"], float))
 
 
 def rows_from_report(report: dict, where: str, load_nm=None, oil_temp_c=None, uncertainty_db=None) -> list:
@@ -122,18 +142,26 @@ def rows_from_report(report: dict, where: str, load_nm=None, oil_temp_c=None, un
                                f"({name}=...), as a measured recording does not know it")
     rows = []
     extra = {} if uncertainty_db is None else {"uncertainty_db": uncertainty_db}
+    nf = report.get("noise_floor") or {}
+    nf_h, nf_s = nf.get("harmonics") or {}, nf.get("sidebands") or {}
+
+    def floor(v):
+        return {} if v is None else {"floor": v}
+
     for st, hs in report["harmonics"].items():
         if not st.startswith("stage"):
             raise TargetsError(f"{where}: unknown harmonics key {st!r} (expected 'stage1', 'stage2')")
         stage = int(st[5:])
         for i, a in hs.items():
             rows.append({"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage, "harmonic": int(i),
-                         "sideband": 0, "amplitude": a, **extra})
+                         "sideband": 0, "amplitude": a, **extra, **floor((nf_h.get(st) or {}).get(i))})
             sb = report["sidebands"].get(st, {}).get(i)
             if sb is not None:
+                sb_f = (nf_s.get(st) or {}).get(i) or {}
                 for side, sign in (("lower", -1), ("upper", 1)):
                     rows.append({"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage,
-                                 "harmonic": int(i), "sideband": sign, "amplitude": sb[side], **extra})
+                                 "harmonic": int(i), "sideband": sign, "amplitude": sb[side], **extra,
+                                 **floor(sb_f.get(side))})
     return rows
 
 

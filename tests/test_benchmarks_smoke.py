@@ -50,3 +50,17 @@ def test_batch_and_gradient_quick(tmp_path):
     assert [r["batch"] for r in out["batch"]] == [1, 2]
     assert out["ops"]["flops"] > 0 and out["ops"]["transcendentals"] > 0
     assert all(abs(g) > 0 for g in out["gradient"]["grad"])
+
+
+@pytest.mark.slow
+def test_sweep_throughput_quick(tmp_path):
+    out = load("sweep_throughput").main(["--quick", "--json", str(tmp_path / "s.json")])
+    assert len(out["rows"]) == 3 and all(r["sims_per_s"] > 0 for r in out["rows"])
+    assert out["rows"][1]["max_rel_diff_vs_sequential"] < 1e-9
+    assert out["rows"][2]["max_rel_diff_vs_local"] < 1e-12
+
+
+@pytest.mark.slow
+def test_calibration_time_quick(tmp_path):
+    out = load("calibration_time").main(["--quick", "--json", str(tmp_path / "c.json")])
+    assert out["iterations"] >= 1 and out["fit_s"] > 0 and set(out["values"]) == {"damping", "stiffness_1", "wear_1"}

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gearjax.calibrate import PARAMETERS, Problem, expand, fit
+from gearjax.calibrate import PARAMETERS, Problem, expand, fit, information
 from gearjax.targets import targets_from_rows
 
 TRUTH = {"damping": 0.065, "stiffness_1": 1.06, "stiffness_2": 0.95, "wear_1": 0.03}
@@ -21,11 +21,16 @@ def table(sidebands=(0,), speeds=(1485.0, 1200.0), harmonics=(1, 2, 3)):
     return targets_from_rows(rows, "synthetic")
 
 
+# The second speed puts 3x f_m1 (10.4 kHz) on the stage-1 mesh mode (`gj.modes`, FRF), the only
+# place where the mesh damping shows in the 1x-3x lines; see test_damping_needs_a_resonance.
+SPEEDS = (1485.0, 3590.0)
+
+
 @pytest.fixture(scope="module")
 def synthetic(thesis):
     """Targets made by the model at TRUTH, with 3 % multiplicative noise (fixed seed)."""
     gb, _ = thesis
-    t0 = table()
+    t0 = table(sidebands=(-1, 0, 1), speeds=SPEEDS)
     p = Problem(gb, t0, "damping,stiffness,wear")
     th = jnp.array([PARAMETERS[n][3](TRUTH[n]) for n in p.names])
     a = np.asarray(jax.jit(p.amplitudes)(th)[0])
@@ -35,13 +40,20 @@ def synthetic(thesis):
 
 @pytest.mark.slow
 def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
-    """1x-3x harmonics of both stages at two speeds, 3 % noise, from the default gearbox.
-    Measured: damping 0.060 (truth 0.065), stiffness 1.047 / 0.955 (1.06 / 0.95), wear
-    2.96 % (3 %), 11 Levenberg-Marquardt iterations, 1.7-2.4 min on the 2-core machine.
+    """The acceptance case: 1x-3x harmonics and +-1 sidebands of both stages at two speeds,
+    3 % noise, from the default gearbox. Measured: damping 0.0647 (truth 0.065), stiffness
+    1.058 / 0.960 (1.06 / 0.95), wear 2.989 % (3 %), loss 1.80, 12 + 4 Levenberg-Marquardt
+    iterations (damping held first, `fit`'s `hold_first`), 3.2 min on the 2-core machine.
 
-    Sidebands are not in these targets: for a healthy or uniformly worn gearbox the model's
-    +-f_r lines are window leakage of the harmonics (no tooth-to-tooth variation), and with
-    them in the targets the fit stops in a wrong minimum (loss 2114 instead of 2.3)."""
+    For a uniformly worn gearbox the model's +-f_r lines are mostly Hann leakage of the
+    harmonics (no tooth-to-tooth variation): 23 of the 24 sideband targets lie below twice the
+    leakage envelope of their harmonic and enter as upper bounds (calibrate module
+    docstring); fitted as values they put the fit into a wrong minimum (loss 2114). The one
+    detected, 3x f_m2 - f_r2 at 3590 rpm (4.8 x the envelope), is a line of the model and is
+    fitted as a value."""
+    sb = synthetic.targets.sideband != 0
+    assert not np.any(synthetic.upper[~sb])
+    assert np.mean(synthetic.upper[sb]) > 0.9
     res = fit(synthetic, progress=False, max_iter=25)
     v, se = res.values, res.std_errors
     assert abs(v["damping"] / TRUTH["damping"] - 1) < 0.10
@@ -51,8 +63,24 @@ def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     for n in TRUTH:  # the reported standard errors cover the truth (2 sigma)
         assert abs(v[n] - TRUTH[n]) <= 2 * se[n], (n, v[n], se[n])
     assert res.identifiable
-    assert res.residuals_db.shape == (12,) and np.all(np.abs(res.residuals_db) < 5 * SIGMA_DB)
+    up = res.upper
+    assert res.residuals_db.shape == (36,) and np.all(np.abs(res.residuals_db[~up]) < 5 * SIGMA_DB)
+    assert np.all(res.residuals_db[up] < 5 * SIGMA_DB)  # the undetected sidebands respect their bounds
     assert res.history[-1] < 0.01 * res.history[0]
+
+
+@pytest.mark.slow
+def test_damping_needs_a_resonance(thesis):
+    """Away from a mesh resonance the 1x-3x lines hardly depend on the mesh damping (under
+    0.13 dB per e-fold at 1200-1560 rpm): with targets at 1485 and 1200 rpm the
+    information matrix at the truth leaves damping undetermined (standard error over a
+    factor 1.65) while stiffness and wear are determined, and `information` says so."""
+    gb, _ = thesis
+    p = Problem(gb, table(speeds=(1485.0, 1200.0)), "damping,stiffness,wear")
+    info = information(p, p.theta_of(TRUTH))
+    assert info.undetermined() == ["damping"] and not info.identifiable
+    assert info.std_errors["damping"] > TRUTH["damping"]
+    assert info.std_errors["wear_1"] < 0.002 and info.std_errors["stiffness_1"] < 0.03
 
 
 @pytest.mark.slow
@@ -78,6 +106,48 @@ def test_calibration_input_errors(thesis):
         Problem(gb, table(), "damping", priors={"wear_1": (0.0, 0.01)})
     with pytest.raises(ValueError, match="method = 'sgd' is not known"):
         fit(Problem(gb, table(), "damping"), method="sgd")
+    with pytest.raises(ValueError, match="starts = 0: must be an integer >= 1"):
+        fit(Problem(gb, table(), "damping"), starts=0)
+    with pytest.raises(ValueError, match="breakage_1 is fitted but stage 1 of the gearbox has no tooth breakage"):
+        Problem(gb, table(), "damping,breakage")
+    with pytest.raises(ValueError, match="detect_ratio = 0.5"):
+        Problem(gb, table(), "damping", detect_ratio=0.5)
+
+
+def test_non_detections_are_one_sided(thesis):
+    """A target under detect_ratio x its floor is an upper bound: no residual while the model
+    stays below the bound, the dB excess above it otherwise; detected targets are two sided."""
+    gb, _ = thesis
+    rows = [{"speed_rpm": 1485.0, "load_nm": 316.0, "oil_temp_c": 60.0, "stage": 1, "harmonic": 1, "sideband": 0,
+             "amplitude": 1.0, "floor": 0.01},
+            {"speed_rpm": 1485.0, "load_nm": 316.0, "oil_temp_c": 60.0, "stage": 2, "harmonic": 1, "sideband": 0,
+             "amplitude": 0.015, "floor": 0.01}]
+    t = targets_from_rows(rows)
+
+    class Fixed(Problem):
+        model_a = None
+
+        def amplitudes(self, theta, adjoint="forward"):
+            return jnp.asarray(self.model_a), jnp.asarray(False)
+
+    p = Fixed(gb, t, "damping", detect_ratio=2.0)
+    assert list(p.upper) == [False, True] and p.bound[1] == pytest.approx(0.02)
+    p.model_a = [2.0, 0.01]  # the undetected line under its bound: no residual
+    assert np.allclose(p.residuals(p.theta0()), [20 * np.log10(2.0), 0.0])
+    p.model_a = [1.0, 0.2]  # 20 dB above the bound
+    assert np.allclose(p.residuals(p.theta0()), [0.0, 20.0])
+
+
+@pytest.mark.slow
+def test_multistart_keeps_the_best(thesis):
+    gb, _ = thesis
+    t0 = table(speeds=(1485.0,), harmonics=(1,))
+    p = Problem(gb, t0, "damping")
+    a = np.asarray(jax.jit(p.amplitudes)(jnp.array([np.log(0.065)]))[0])
+    p = Problem(gb, dataclasses.replace(t0, amplitude=a), "damping")
+    res = fit(p, starts=3, max_iter=3, progress=False, spread=0.5)
+    assert len(res.starts) == 3 and res.loss == min(res.starts)
+    assert "best of 3 starts" in res.message
 
 
 @pytest.mark.slow
@@ -94,3 +164,29 @@ def test_optax_methods_lower_the_loss(thesis, method):
     assert len(res.history) >= 2 and all(np.isfinite(res.history))
     assert res.loss < res.history[0]
     assert abs(res.values["damping"] - 0.065) < abs(0.05 - 0.065)
+
+
+@pytest.mark.slow
+def test_cli_calibrate(tmp_path, capsys):
+    """`gearjax calibrate` end to end on a CSV target file (short runs: the plumbing, not the fit)."""
+    import json
+
+    from gearjax.cli import main
+
+    f = tmp_path / "t.csv"
+    f.write_text("speed_rpm,load_nm,oil_temp_c,stage,harmonic,sideband,amplitude,uncertainty_db\n"
+                 "1485,316,60,1,1,0,3.0,0.5\n1485,316,60,1,2,0,1.1,0.5\n1485,316,60,2,1,0,0.37,0.5\n")
+    out, png = tmp_path / "r.json", tmp_path / "r.png"
+    main(["calibrate", "--targets", str(f), "--fit", "damping,gain", "--max-iter", "1", "--duration", "0.01",
+          "--settle", "0.005", "--json", str(out), "--plot", str(png), "--no-progress"])
+    text = capsys.readouterr().out
+    assert "gain_db" in text and "resid dB" in text
+    rep = json.loads(out.read_text())
+    assert set(rep["parameters"]) == {"damping", "gain_db"} and len(rep["targets"]) == 3
+    assert all(r["fitted"] > 0 for r in rep["targets"])
+    assert png.stat().st_size > 10000
+    with pytest.raises(SystemExit, match="unknown parameter 'spring'"):
+        main(["calibrate", "--targets", str(f), "--fit", "spring"])
+    f.write_text("speed_rpm,stage\n1485,1\n")
+    with pytest.raises(SystemExit, match="CSV header lacks"):
+        main(["calibrate", "--targets", str(f), "--fit", "damping"])
