@@ -16,6 +16,11 @@
    severity to the chipped-tooth recording (40 Hz): harmonics and the +-1 idler-order
    sidebands of stage 2, analysed over 0.3 s so the sidebands are resolved.
 
+Outcome (README, "Calibration"): it does not fit. The RMS residual is 9-17.5 dB for the
+three prior settings tried, the fitted values are unphysical, and the severity depends on
+the healthy fit. The model's dimensions and its single gain in place of the housing's
+transfer path cannot represent this gearbox.
+
 Writes `results/phm09_helical.{json,md}` and two plots of measured against fitted
 amplitudes. Run: `python calibration/phm09_helical.py` (about 10 minutes on the 2-core
 development machine). The recordings are read from `../shared/data/phm09-helical/`.

@@ -416,6 +416,8 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
         raise
     bar.close()
     ds = _dataset(p, results, n_chunks, chunk, gearbox_file)
+    ds.attrs["ran_on"] = (f"dask cluster ({len(client.scheduler_info().get('workers', {}))} workers)"
+                          if client is not None else f"{len(jax.local_devices())} local JAX device(s)")
     if out is not None:
         if out.exists():
             shutil.rmtree(out) if out.is_dir() else out.unlink()

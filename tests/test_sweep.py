@@ -155,3 +155,23 @@ def test_cli_sweep_and_plot(tmp_path):
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "f.png").stat().st_size > 10000
+
+
+@pytest.mark.slow
+def test_chunks_spread_over_several_devices(thesis, tmp_path):
+    """With two (forced host) JAX devices the chunks alternate between them; same result."""
+    gb, op = thesis
+    code = ("import numpy as np, jax, gearjax as gj\n"
+            "from gearjax.sweep import Settings, sweep\n"
+            "assert len(jax.local_devices()) == 2\n"
+            "gb, op = gj.load_gearbox()\n"
+            "ds = sweep(gb, op, grid={'wear_ratio': [0.0, 0.03, 0.06, 0.09]}, settings=Settings(duration=0.02, "
+            "settle=0.01), chunk=1, progress=False, out=%r)\n" % str(tmp_path / "dev.nc"))
+    cmd, env = _cli()
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    two = xr.load_dataset(tmp_path / "dev.nc")
+    assert two.attrs["ran_on"] == "2 local JAX device(s)"
+    one = sweep(gb, op, grid={"wear_ratio": [0.0, 0.03, 0.06, 0.09]}, settings=S, chunk=1, progress=False)
+    xr.testing.assert_allclose(two.drop_attrs(), one.drop_attrs(), rtol=1e-12, atol=0)
