@@ -1,0 +1,155 @@
+# %% [markdown]
+# # 02 EHL tooth friction in the thesis gearbox
+#
+# The Xu-Kahraman (2007) elastohydrodynamic friction coefficient that gearjax integrates
+# along every contact line: its value along the path of contact of each stage (thesis
+# Fig 5-9), the friction force and friction torques over a mesh cycle at the nominal speed
+# and load (Figs 5-10, 5-11), how the mean coefficient depends on oil temperature (through the
+# viscosity), load and surface roughness, and the three friction models (none, constant,
+# EHL) side by side in the mesh harmonics (Fig 5-21). Units: mm along the path, N, N m,
+# degC, m/s^2.
+
+# %%
+import jax
+
+jax.config.update("jax_enable_x64", True)  # float64 is required (importing gearjax also sets it)
+import equinox as eqx
+import jax.numpy as jnp
+import matplotlib.pyplot as plt
+import numpy as np
+
+import gearjax as gj
+from gearjax.contact import flank_segments
+from gearjax.dynamics import build_model
+from gearjax.friction import contact_kinematics, friction_loads
+
+gb, op = gj.load_gearbox()
+model = build_model(gb, op)
+# nominal speeds (rad/s) of pinion and gear of each stage, and the static normal force
+w_rot = np.asarray(model.omega_nom)
+speeds = [(w_rot[1], w_rot[2]), (w_rot[3], w_rot[4])]
+s1, s2 = gb.stages
+T_out = float(op.load_torque)
+T_p = [T_out * s1.z_p * s2.z_p / (s1.z_g * s2.z_g), T_out * s2.z_p / s2.z_g]  # pinion torques (N m)
+print(f"inlet viscosity at {float(op.oil_temperature) - 273.15:.0f} degC: {float(model.eta0) * 1e3:.1f} mPa s; "
+      f"pinion torques {T_p[0]:.1f} and {T_p[1]:.1f} N m")
+
+# %% [markdown]
+# ## The coefficient along the path of contact (Fig 5-9)
+#
+# `u` runs from the start of active contact C to its end D; the pitch point P, where the
+# sliding reverses, is marked. The load per unit length is the static normal force over the
+# mean total contact-line length.
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+rough = [float(s.roughness) for s in gb.stages]
+for j, (st, ax) in enumerate(zip(gb.stages, axes)):
+    g = st.geometry()
+    F_n = T_p[j] / float(g.r_bp) / float(jnp.cos(g.beta_b))
+    w = F_n / float(model.l_mean[j])
+    u = jnp.linspace(0.0, g.L_CD, 400)
+    kin = contact_kinematics(u, g, *speeds[j], w, model.e_eff[j])
+    mu = gj.xu_kahraman_mu(kin.p_hertz, kin.srr, kin.v_e, model.eta0, kin.radius, rough[j])
+    ax.plot(np.asarray(u) * 1e3, np.asarray(mu), label="EHL mu")
+    ax.axvline(float(g.L_CP) * 1e3, color="k", ls="--", lw=0.8, label="pitch point P")
+    ax.set_xlabel("position along the path of contact from C (mm)")
+    ax.set_ylabel("friction coefficient")
+    ax.set_title(f"stage {j + 1}: w = {w / 1e3:.0f} N/mm, mean mu {float(mu.mean()):.4f}")
+    ax.grid(alpha=0.3)
+    ax.legend()
+fig.tight_layout()
+
+# %% [markdown]
+# ## Friction force and torques over a mesh cycle (Figs 5-10, 5-11)
+#
+# `friction_loads` integrates `w mu sign(V_s)` over every contact line (4 Gauss points per
+# segment, the model's default): the friction force along the off-line-of-action direction
+# and its moments about the pinion and the gear.
+
+# %%
+fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
+fm = gj.XuKahramanEHL()
+for j, st in enumerate(gb.stages):
+    g = st.geometry()
+    F_n = T_p[j] / float(g.r_bp) / float(jnp.cos(g.beta_b))
+    s = jnp.linspace(0.0, 2 * g.p_bt, 400)
+
+    def at(si, g=g, st=st, j=j, F_n=F_n):
+        DL = gj.pair_positions(si, g.p_bt, st.n_pairs)
+        segs = flank_segments(DL, g, 0.0, st.spur, st.b, 0.0, None, fm.n_gauss)
+        l_sum = jnp.sum(gj.contact_line_lengths(DL, g, 0.0, st.spur, st.b))
+        return friction_loads(fm, segs, g, *speeds[j], F_n, l_sum, model.e_eff[j], model.eta0, rough[j])
+
+    ff, tp, tg, _ = jax.vmap(at)(s)
+    x = np.asarray(s / g.p_bt)
+    axes[0, j].plot(x, np.asarray(ff))
+    axes[0, j].set_ylabel("friction force (N)")
+    axes[0, j].set_title(f"stage {j + 1}, F_n = {F_n:.0f} N")
+    axes[1, j].plot(x, np.asarray(tp), label="about the pinion")
+    axes[1, j].plot(x, np.asarray(tg), label="about the gear")
+    axes[1, j].set_ylabel("friction torque (N m)")
+    axes[1, j].set_xlabel("mesh periods")
+    axes[1, j].legend()
+for ax in axes.ravel():
+    ax.grid(alpha=0.3)
+fig.tight_layout()
+
+# %% [markdown]
+# ## Oil temperature, load and roughness
+#
+# `gj.mean_friction_coefficient(gb, op)` averages the EHL coefficient over the mesh at an
+# operating point (it is also the value `--friction constant` uses). In the Xu-Kahraman
+# formula the coefficient falls as the oil heats and thins (stage 1: 0.124 at 30 degC, 0.020
+# at 90 degC), rises with roughness, and with load rises for stage 1 and falls for stage 2
+# (the pressure enters both through P_h^b2 and the exponential terms).
+
+# %%
+temps = np.array([30.0, 45.0, 60.0, 75.0, 90.0])
+loads = np.array([100.0, 200.0, 316.0, 450.0])
+roughs = np.array([0.05, 0.07, 0.1, 0.2, 0.3])
+
+
+def stage_means(g, o):
+    """(stage 1, stage 2) mean EHL coefficient."""
+    return np.array([float(x) for x in gj.mean_friction_coefficient(g, o)[1]])
+
+
+mu_t = np.array([stage_means(gb, gj.OperatingPoint.from_human(1485.0, 316.0, T)) for T in temps])
+mu_l = np.array([stage_means(gb, gj.OperatingPoint.from_human(1485.0, L, 60.0)) for L in loads])
+mu_s = np.array([stage_means(eqx.tree_at(lambda b: (b.stages[0].roughness, b.stages[1].roughness), gb,
+                                         (S * 1e-6, S * 1e-6)), op) for S in roughs])
+fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))
+for ax, xs, ys, lab in ((axes[0], temps, mu_t, "oil temperature (degC)"), (axes[1], loads, mu_l, "output load (N m)"),
+                        (axes[2], roughs, mu_s, "composite rms roughness (um)")):
+    ax.plot(xs, ys[:, 0], "o-", label="stage 1")
+    ax.plot(xs, ys[:, 1], "s-", label="stage 2")
+    ax.set_xlabel(lab)
+    ax.set_ylabel("mean EHL coefficient")
+    ax.grid(alpha=0.3)
+    ax.legend()
+fig.tight_layout()
+print("mean coefficient at the thesis point (stage 1, stage 2):", stage_means(gb, op).round(4))
+
+# %% [markdown]
+# ## Three friction models in the mesh harmonics (Fig 5-21)
+
+# %%
+rows = {}
+for name in ("none", "constant", "ehl"):
+    g2 = eqx.tree_at(lambda b: b.friction, gb, gj.friction_model(name, gb, op))
+    r = gj.simulate(g2, op, duration=0.3, settle=0.1)
+    rows[name] = np.asarray(gj.mesh_lines(r).harmonics)
+fig, ax = plt.subplots(figsize=(10, 3.5))
+labels = [f"{i}x f_m{j + 1}" for j in range(2) for i in (1, 2, 3)]
+x = np.arange(6)
+for k, (name, h) in enumerate(rows.items()):
+    ax.bar(x + (k - 1) * 0.27, h.ravel(), width=0.27, label=name)
+ax.set_xticks(x, labels)
+ax.set_ylabel("amplitude (m/s^2)")
+ax.set_title("mesh harmonics of the sensor signal, 1485 rpm, 316 N m, 60 degC")
+ax.legend()
+ax.grid(alpha=0.3, axis="y")
+fig.tight_layout()
+for name, h in rows.items():
+    print(f"{name:9s}", np.round(h, 4).tolist())

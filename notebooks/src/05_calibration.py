@@ -1,0 +1,140 @@
+# %% [markdown]
+# # 05 Calibration: which parameters do mesh-harmonic amplitudes determine?
+#
+# Gradient-based calibration with `gearjax.calibrate` (issue 6): first a design check with
+# `information` (the Gauss-Newton standard errors at a guess, before any fit) that shows the
+# mesh damping is only observable when a harmonic sits on a mesh resonance; then a
+# synthetic recovery (targets made by the model at known parameters with 3 % noise, fitted
+# from the default start by Levenberg-Marquardt on `jax.jacfwd`); then the PHM 2009 helical
+# recordings (`../shared/data/phm09-helical/`, skipped when absent), measured against
+# fitted amplitudes from `calibration/phm09_helical.py`. Amplitudes in m/s^2 (model) and V
+# (recordings), residuals in dB.
+
+# %%
+import jax
+
+jax.config.update("jax_enable_x64", True)  # float64 is required (importing gearjax also sets it)
+import dataclasses
+import json
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+import gearjax as gj
+from gearjax.calibrate import Problem, fit, information
+from gearjax.targets import targets_from_rows
+
+gb, _ = gj.load_gearbox()
+TRUTH = {"damping": 0.065, "stiffness_1": 1.06, "wear_1": 0.03}
+SIG = 20 * np.log10(1.03)  # 3 % multiplicative noise, in dB
+
+
+def table(speeds):
+    rows = [{"speed_rpm": sp, "load_nm": 316.0, "oil_temp_c": 60.0, "stage": st, "harmonic": h, "sideband": 0,
+             "amplitude": 1.0, "uncertainty_db": SIG} for sp in speeds for st in (1, 2) for h in (1, 2, 3)]
+    return targets_from_rows(rows, "synthetic")
+
+
+# %% [markdown]
+# ## Design check: can these targets determine the damping?
+#
+# At 1485 and 1200 rpm the 1x-3x lines sit below the stage-1 mesh mode (10.4 kHz, `gj.modes`)
+# and hardly depend on the damping. At 3590 rpm, 3x f_m1 falls on that mode.
+
+# %%
+for speeds in ((1485.0, 1200.0), (1485.0, 3590.0)):
+    p = Problem(gb, table(speeds), tuple(TRUTH))
+    info = information(p, p.theta_of(TRUTH))
+    print(f"speeds {speeds} rpm:")
+    for n in p.names:
+        print(f"   {n:12s} standard error {info.std_errors[n]:.3g} (truth {TRUTH[n]}), "
+              f"{'determined' if info.determined[n] else 'NOT determined'}")
+
+# %% [markdown]
+# ## Synthetic recovery
+#
+# Targets at 1485 and 3590 rpm from the model at the truth, times 3 % log-normal noise; the
+# fit starts from the gearbox file (damping 0.05, ISO stiffness, wear 1 %) and first fits
+# stiffness and wear with the damping held (`hold_first`), then all three.
+
+# %%
+t0 = table((1485.0, 3590.0))
+p = Problem(gb, t0, tuple(TRUTH))
+a_true = np.asarray(jax.jit(p.amplitudes)(p.theta_of(TRUTH))[0])
+noise = np.exp(np.random.default_rng(1).normal(0.0, np.log(1.03), a_true.size))
+p = Problem(gb, dataclasses.replace(t0, amplitude=a_true * noise), tuple(TRUTH))
+res = fit(p, progress=False)
+print(res.message)
+for n in res.names:
+    print(f"{n:12s} fitted {res.values[n]:.5g} +- {res.std_errors[n]:.2g}   truth {TRUTH[n]}")
+print("correlation matrix:\n", np.round(res.correlation, 2))
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+lab = [f"{int(t0.operating_points[t0.op_index[k]][0])} rpm {t0.stage[k]}:{t0.harmonic[k]}x" for k in range(len(t0))]
+x = np.arange(len(t0))
+axes[0].semilogy(x, p.targets.amplitude, "ko", label="targets (truth x noise)")
+axes[0].semilogy(x, res.amplitudes, "r_", ms=14, mew=2, label="fitted model")
+axes[0].set_xticks(x, lab, rotation=90, fontsize=7)
+axes[0].set_ylabel("amplitude (m/s^2)")
+axes[0].legend()
+axes[1].semilogy(np.arange(1, len(res.history) + 1), res.history, "o-")
+axes[1].set_xlabel("iteration (held-damping stage, then all)")
+axes[1].set_ylabel("loss (sum of squared weighted dB residuals / 2)")
+for ax in axes:
+    ax.grid(alpha=0.3, which="both")
+fig.tight_layout()
+
+# %% [markdown]
+# ## The PHM 2009 helical gearbox
+#
+# `calibration/phm09_helical.py` fits damping, both stiffness densities and the sensor gain
+# of an assumed-dimension model (`calibration/configs/phm09_helical.toml`) to the harmonics
+# of the three healthy recordings, then the breakage severity of the 24T pinion to the
+# chipped one (6.7 min; rerun it to refresh the stored results read here). The lines below
+# are measured again from the recordings to show they are the fit's targets.
+
+# %%
+DATA = Path("..").resolve().parent / "shared" / "data" / "phm09-helical"
+RESULTS = Path("..").resolve() / "calibration" / "results" / "phm09_helical.json"
+if DATA.exists() and RESULTS.exists():
+    from gearjax.cli import spectrum_analysis
+
+    stored = json.loads(RESULTS.read_text())
+    for f in ("helical_1_40hz_High_1.zip", "helical_2_40hz_High_1.zip"):
+        rec = gj.load_recording(DATA / f, fs=66666.67, tach_channel=2, ppr=10, channels=[1])
+        lines = spectrum_analysis(rec, 0, (16, 24), (1.0, 16 / 48), 3)[0]
+        print(f"{f}: measured now {np.asarray(lines.harmonics).ravel().round(6).tolist()} V; stored "
+              f"{[v for st in stored['reports'][f]['harmonics'].values() for v in st.values()]}")
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4))
+    for ax, key, title in ((axes[0], "healthy", "healthy, 30/40/50 Hz: harmonics"),
+                           (axes[1], "breakage", "chipped 24T pinion, 40 Hz")):
+        rows = stored[key]["targets"]
+        xx = np.arange(len(rows))
+        m = np.array([r["measured"] for r in rows])
+        fv = np.array([r["fitted"] for r in rows])
+        up = np.array([r["upper_bound"] for r in rows])
+        ax.semilogy(xx[~up], m[~up], "ko", label="measured")
+        ax.semilogy(xx[up], m[up], "kv", mfc="none", label="below floor (upper bound)")
+        ax.semilogy(xx, fv, "r_", ms=12, mew=2, label="fitted model")
+        ax.set_xticks(xx, [f"{r['speed_rpm']:.0f} {r['stage']}:{r['harmonic']}x"
+                           + ("" if r["sideband"] == 0 else f"{r['sideband']:+d}") for r in rows], rotation=90,
+                      fontsize=7)
+        ax.set_ylabel("amplitude (V)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+        res_db = np.array([r["residual_db"] for r in rows if not r["upper_bound"]])
+        print(f"{key}: {stored[key]['message'][:160]}\n   RMS residual {np.sqrt(np.mean(res_db ** 2)):.1f} dB; "
+              + ", ".join(f"{n} = {v['value']:.3g}" for n, v in stored[key]["parameters"].items()))
+    fig.tight_layout()
+else:
+    print("PHM09 recordings or stored results not found: skipped")
+
+# %% [markdown]
+# The synthetic case recovers every parameter within its standard errors. The PHM09 model
+# does not fit: residuals of 10-25 dB on single lines, and fitted values that are not
+# physical. The README's calibration section gives the three prior settings tried and the
+# reading: the gear dimensions are unknown, and one gain cannot stand for the housing's
+# frequency-dependent transfer path.
