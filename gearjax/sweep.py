@@ -156,7 +156,7 @@ def _check_values(name, values):
     bad = ~np.isfinite(v) | (v < lo) | (v > hi) | ((v == lo) & lo_open) | ((v == hi) & hi_open)
     if bad.any():
         unit = PARAMETERS[name][1]
-        raise SweepError(f"{name} = {v[bad][0]!r} is not allowed: it must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}"
+        raise SweepError(f"{name} = {float(v[bad][0]):g} is not allowed: it must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}"
                          f"{')' if hi_open else ']'} ({PARAMETERS[name][0]}, {unit})")
     return v
 
