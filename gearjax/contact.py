@@ -40,7 +40,8 @@ class Segments(NamedTuple):
     """Contact-line segments of the n pairs on a transverse interval [a1, a2].
 
     `length` (m, along the contact line), `u` (m, transverse position of each Gauss
-    point measured from C, shape (n, G)), `weight` (Gauss weights summing to 1, shape (G,)), G = 2.
+    point measured from C, shape (n, G)), `weight` (Gauss weights summing to 1, shape (G,)),
+    G the number of Gauss points per segment.
     """
 
     length: Float[Array, " n"]
@@ -67,6 +68,9 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
     `(hi - lo)/sin(beta_b)` (zero if empty). Spur (`spur=True`, beta = 0): the contact
     line is the whole face width `b` at `u = DL` when `a1 <= DL < a2`; no division by sin(0).
     `keep` removes the broken part of a tooth (see `Keep`); `n_gauss` points per segment.
+
+    All array arguments broadcast against each other (shape S, e.g. pairs (n,) or pairs
+    x flanks (n, 2)); `length` has shape S and `u` shape S + (G,).
     """
     gx, gw = gauss_rule(n_gauss)
     w = jnp.asarray(gw)
@@ -75,7 +79,7 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
         length = jnp.where(inside, b, 0.0)
         if keep is not None:
             length = length * keep.spur_fraction
-        u = jnp.broadcast_to(DL[:, None], DL.shape + (gx.size,))
+        u = jnp.broadcast_to(jnp.asarray(DL)[..., None], jnp.shape(length) + (gx.size,))
         return Segments(length, u, w)
     lo = jnp.maximum(DL - B, a1)
     hi = jnp.minimum(DL, a2)
@@ -86,7 +90,7 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
         hi = jnp.where((keep.beta == 0) & (keep.alpha < 0), lo, hi)
     span = jnp.maximum(hi - lo, 0.0)
     mid = 0.5 * (lo + hi)
-    u = mid[:, None] + 0.5 * span[:, None] * jnp.asarray(gx)[None, :]
+    u = mid[..., None] + 0.5 * span[..., None] * jnp.asarray(gx)
     return Segments(span / sin_beta_b, u, w)
 
 

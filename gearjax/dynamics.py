@@ -11,10 +11,11 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
-from .contact import contact_line_lengths, flank_segments, mean_contact_length, pair_positions
+from .contact import Keep, contact_line_lengths, contact_segments, flank_segments, mean_contact_length, pair_positions
 from .faults import effective_roughness, stage_keep
-from .friction import NoFriction, effective_modulus, friction_loads
+from .friction import NoFriction, effective_modulus, friction_loads, kinematics_at
 from .geometry import stage_geometry
 from .stiffness import equivalent_mass, mesh_damping
 
@@ -43,6 +44,108 @@ class Model(NamedTuple):
     k_p: jnp.ndarray  # controller gains
     k_i: jnp.ndarray
     feedforward: jnp.ndarray  # motor feed-forward torque (N m)
+    layout: "Layout"  # constant arrays of the fused vector field (`generalized_forces`)
+
+
+# Indices in q of the two stages' pinion / gear rotations and the y (line of action), z
+# (axial) and x (friction direction) translations of their bodies.
+_IP, _IG = np.array([ROT["p1"], ROT["p2"]]), np.array([ROT["g1"], ROT["g2"]])
+_XP, _XG = np.array([trans_index(0, 0), trans_index(2, 0)]), np.array([trans_index(1, 0), trans_index(3, 0)])
+_YP, _YG, _ZP, _ZG = _XP + 1, _XG + 1, _XP + 2, _XG + 2
+
+
+class Layout(NamedTuple):
+    """Constant arrays of the fused vector field, built once per simulation (SI).
+
+    The pairs of both stages sit in one array of P = n_1 + n_2 pairs (stage 1 first),
+    each with an approach and a recess flank (P, 2) and G Gauss points (P, 2, G), so one
+    evaluation of the friction of both stages is a few array kernels instead of a chain
+    per stage (benchmarks/README.md, "Forward cost"). Stage values have shape (2,),
+    pair values (P,), flank intervals (P, 2).
+    """
+
+    r_bp: jnp.ndarray  # (2,) base radii (m)
+    r_bg: jnp.ndarray
+    tan_axial: jnp.ndarray  # (2,) hand * tan(beta_b): axial part of the deflection
+    omega_p: jnp.ndarray  # (2,) nominal pinion / gear speeds (rad/s)
+    omega_g: jnp.ndarray
+    k_l: jnp.ndarray  # (2,) stiffness density (N/m per m of contact line)
+    l_mean: jnp.ndarray  # (2,) mean contact length (m)
+    c_mesh: jnp.ndarray  # (2,) mesh damping (N s/m)
+    inv_cos_bb: jnp.ndarray  # (2,) 1/cos(beta_b): normal force from the transverse one
+    offset: jnp.ndarray  # (P,) i p_bt + mesh phase (m)
+    period: jnp.ndarray  # (P,) n_pairs p_bt (m)
+    B: jnp.ndarray  # (P,) b tan(beta_b) (m)
+    sin_bb: jnp.ndarray  # (P,) sin(beta_b), 1 for spur stages
+    face: jnp.ndarray  # (P,) face width (m), spur contact length
+    L_AC: jnp.ndarray  # (P,) (m)
+    L_CB: jnp.ndarray  # (P,) L_AB - L_AC (m)
+    cos_bb: jnp.ndarray  # (P,)
+    e_eff: jnp.ndarray  # (P,) effective modulus (Pa)
+    roughness: jnp.ndarray  # (P,) composite rms roughness (m)
+    a_lo: jnp.ndarray  # (P, 2) flank intervals [a_lo, a_hi] (approach, recess) (m)
+    a_hi: jnp.ndarray
+    k_shaft: jnp.ndarray  # (3,) shaft stiffness (N m/rad), m-p1, g1-p2, g2-L
+    c_shaft: jnp.ndarray  # (3,) shaft damping (N m s/rad)
+    k_bearing: jnp.ndarray  # (12,) bearing stiffness (N/m)
+    c_bearing: jnp.ndarray  # (12,) bearing damping (N s/m)
+    f_const: jnp.ndarray  # (18,) motor feed-forward and load torques (N m)
+    load_map: jnp.ndarray  # (18, 8) generalised forces of [F (2), F_f (2), T_fp (2), T_fg (2)]
+
+
+def _pair_stage(gearbox):
+    """Static pair structure: (n_1, P, stage index of each pair (P,) as NumPy)."""
+    n = [s.n_pairs for s in gearbox.stages]
+    return n[0], n[0] + n[1], np.repeat([0, 1], n)
+
+
+def build_layout(gearbox, geoms, omega, l_mean, c_mesh, e_eff, feedforward, load_torque) -> Layout:
+    """The `Layout` of `gearbox` (see there); arguments as derived in `build_model`."""
+    st = gearbox.stages
+    n1, P, stage = _pair_stage(gearbox)
+    local = np.concatenate([np.arange(s.n_pairs) for s in st])
+
+    def stages(f):
+        return jnp.stack([jnp.asarray(f(j), dtype=float) for j in range(2)])
+
+    def pairs(f):
+        return stages(f)[stage]
+
+    a_lo, a_hi = [], []
+    for s, g in zip(st, geoms):
+        a1, a2 = s.wear_depth, g.L_CD - s.wear_depth_gear
+        split = jnp.clip(g.L_CP, a1, a2)  # approach C..P and recess P..D (flank_segments)
+        a_lo.append(jnp.stack([a1, split]))
+        a_hi.append(jnp.stack([split, a2]))
+    tan_axial = stages(lambda j: st[j].hand * jnp.tan(geoms[j].beta_b))
+    r_bp, r_bg = stages(lambda j: geoms[j].r_bp), stages(lambda j: geoms[j].r_bg)
+    A = jnp.zeros((N_DOF, 8))
+    for j in range(2):
+        A = A.at[_IP[j], j].set(-r_bp[j]).at[_IG[j], j].set(r_bg[j])
+        A = A.at[_YP[j], j].set(-1.0).at[_YG[j], j].set(1.0)
+        A = A.at[_ZP[j], j].set(-tan_axial[j]).at[_ZG[j], j].set(tan_axial[j])
+        A = A.at[_XP[j], 2 + j].set(1.0).at[_XG[j], 2 + j].set(-1.0)
+        A = A.at[_IP[j], 4 + j].set(-1.0).at[_IG[j], 6 + j].set(1.0)
+    spur = np.array([s.spur for s in st])[stage]
+    return Layout(
+        r_bp=r_bp, r_bg=r_bg, tan_axial=tan_axial,
+        omega_p=jnp.stack([omega[_IP[0]], omega[_IP[1]]]), omega_g=jnp.stack([omega[_IG[0]], omega[_IG[1]]]),
+        k_l=stages(lambda j: st[j].stiffness_density), l_mean=jnp.stack(l_mean), c_mesh=jnp.stack(c_mesh),
+        inv_cos_bb=1.0 / stages(lambda j: jnp.cos(geoms[j].beta_b)),
+        offset=pairs(lambda j: geoms[j].p_bt) * local + pairs(lambda j: st[j].mesh_phase),
+        period=pairs(lambda j: geoms[j].p_bt * st[j].n_pairs), B=pairs(lambda j: geoms[j].B),
+        sin_bb=jnp.where(spur, 1.0, pairs(lambda j: jnp.sin(geoms[j].beta_b))), face=pairs(lambda j: st[j].b),
+        L_AC=pairs(lambda j: geoms[j].L_AC), L_CB=pairs(lambda j: geoms[j].L_AB - geoms[j].L_AC),
+        cos_bb=pairs(lambda j: jnp.cos(geoms[j].beta_b)), e_eff=jnp.stack(e_eff)[stage],
+        roughness=pairs(lambda j: effective_roughness(st[j], geoms[j])),
+        a_lo=jnp.stack(a_lo)[stage], a_hi=jnp.stack(a_hi)[stage],
+        k_shaft=jnp.stack([jnp.asarray(sh.stiffness, dtype=float) for sh in gearbox.shafts]),
+        c_shaft=jnp.stack([jnp.asarray(sh.damping, dtype=float) for sh in gearbox.shafts]),
+        k_bearing=jnp.concatenate([br.stiffness for br in gearbox.bearings]),
+        c_bearing=jnp.concatenate([br.damping for br in gearbox.bearings]),
+        f_const=jnp.zeros(N_DOF).at[0].set(feedforward).at[5].set(-load_torque),
+        load_map=A,
+    )
 
 
 def build_model(gearbox, op) -> Model:
@@ -64,11 +167,13 @@ def build_model(gearbox, op) -> Model:
         e_eff.append(effective_modulus(s.young_modulus, s.poisson_ratio, s.young_modulus, s.poisson_ratio))
     j_eq = jnp.sum(inertias * ratios**2)
     wc, zeta = gearbox.motor.bandwidth, gearbox.motor.zeta
+    feedforward = op.load_torque * ratios[-1]
     return Model(
         gearbox=gearbox, op=op, geoms=geoms, omega_nom=omega, mass=mass,
         l_mean=tuple(l_mean), c_mesh=tuple(c_mesh), e_eff=tuple(e_eff),
         eta0=gearbox.oil.dynamic_viscosity(op.oil_temperature),
-        k_p=2 * zeta * wc * j_eq, k_i=wc**2 * j_eq, feedforward=op.load_torque * ratios[-1],
+        k_p=2 * zeta * wc * j_eq, k_i=wc**2 * j_eq, feedforward=feedforward,
+        layout=build_layout(gearbox, geoms, omega, l_mean, c_mesh, e_eff, feedforward, op.load_torque),
     )
 
 
@@ -132,8 +237,88 @@ def mesh_forces(model: Model, j: int, st: StageState):
     return f
 
 
+def _keep_of_pairs(gearbox, geoms, s_along, DL, n1):
+    """`Keep` (P,) of both stages' pairs, or None when neither stage has a breakage."""
+    if all(s.breakage is None for s in gearbox.stages):
+        return None
+    parts = []
+    for j, sl in enumerate((slice(0, n1), slice(n1, None))):
+        k = stage_keep(gearbox.stages[j], geoms[j], s_along[j], DL[sl])
+        if k is None:
+            one = jnp.ones_like(DL[sl])
+            k = Keep(one, jnp.zeros_like(one), one)
+        parts.append(k)
+    return Keep(*(jnp.concatenate([a, b]) for a, b in zip(*parts)))
+
+
 def generalized_forces(model: Model, t, q, v, e_int, friction=None):
-    """Right-hand side `f(t, q, v)` of `M q'' = f` (N, N m), including motor and load."""
+    """Right-hand side `f(t, q, v)` of `M q'' = f` (N, N m), including motor and load.
+
+    Fused form: both stages' pairs, flanks and Gauss points are evaluated as one array
+    (`Layout`), so an evaluation is a few XLA kernels. It equals the per-stage sum of
+    `mesh_forces(stage_state(...))` plus the shaft, bearing, motor and load terms to
+    rounding (tests/test_dynamics.py checks 1e-12 for every friction model, wear,
+    breakage mode and a spur stage).
+    """
+    gb, L = model.gearbox, model.layout
+    friction = gb.friction if friction is None else friction
+    if isinstance(friction, NoFriction):
+        # without friction the per-stage form is the faster one on XLA:CPU: 4.3 against
+        # 6.8-7.1 us per RK4 step (thesis gearbox, same process, best of 5 x 20000 steps)
+        return generalized_forces_by_stage(model, t, q, v, e_int, friction)
+    n1, P, stage = _pair_stage(gb)
+    is0 = stage == 0
+    ind = np.eye(2)[:, stage]  # (2, P) stage indicator
+
+    def per_pair(x):
+        return jnp.concatenate([jnp.broadcast_to(x[0], (n1,)), jnp.broadcast_to(x[1], (P - n1,))])
+
+    def deflection(x):
+        return L.r_bp * x[_IP] - L.r_bg * x[_IG] + x[_YP] - x[_YG] + L.tan_axial * (x[_ZP] - x[_ZG])
+
+    defl, defl_dot = deflection(q), deflection(v)
+    s_along = L.r_bp * (L.omega_p * t + q[_IP])  # (2,)
+    DL = jnp.mod(per_pair(s_along) + L.offset, L.period)  # (P,)
+    keep = _keep_of_pairs(gb, model.geoms, s_along, DL, n1)
+    if keep is not None:
+        keep = Keep(*(k[:, None] for k in keep))
+    spur = np.array([s.spur for s in gb.stages])[stage]
+
+    def segments(is_spur):
+        return contact_segments(DL[:, None], L.a_lo, L.a_hi, L.B[:, None], L.sin_bb[:, None], L.face[:, None],
+                                is_spur, keep, friction.n_gauss)
+
+    if spur.all() or not spur.any():
+        segs = segments(bool(spur.all()))
+    else:  # one spur and one helical stage
+        a, b = segments(True), segments(False)
+        segs = a._replace(length=jnp.where(spur[:, None], a.length, b.length),
+                          u=jnp.where(spur[:, None, None], a.u, b.u))
+    l_sum = jnp.sum(ind[:, :, None] * segs.length[None], axis=(1, 2))  # (2,)
+    K = gb.mesh_stiffness.stiffness(L.k_l, l_sum, L.l_mean)
+    F = K * defl + L.c_mesh * defl_dot
+    # friction_loads of both stages at once (see there for the formulas)
+    w = jnp.maximum(F * L.inv_cos_bb, 0.0) / jnp.maximum(l_sum, 1e-9)  # N/m per stage
+    w_pair = jnp.where(is0, w[0], w[1])[:, None, None]
+    wp = per_pair(L.omega_p + v[_IP])[:, None, None]
+    wg = per_pair(L.omega_g + v[_IG])[:, None, None]
+    kin = kinematics_at(segs.u, L.L_AC[:, None, None], L.L_CB[:, None, None], L.cos_bb[:, None, None],
+                        wp, wg, w_pair, L.e_eff[:, None, None])
+    mu = friction.coefficient(kin, model.eta0, L.roughness[:, None, None])
+    qm = (w_pair * segs.length[:, :, None] * segs.weight) * mu * jnp.tanh(kin.v_s / friction.v_eps)
+    arms = jnp.stack([jnp.ones_like(kin.rho_p), kin.rho_p, kin.rho_g])  # F_f, T_fp, T_fg
+    red = jnp.sum(arms[:, None] * qm[None, None] * ind[None, :, :, None, None], axis=(2, 3, 4))  # (3, 2)
+    loads = jnp.concatenate([F, red.reshape(-1)])
+    torque = L.k_shaft * (q[0:6:2] - q[1:6:2]) + L.c_shaft * (v[0:6:2] - v[1:6:2])  # m-p1, g1-p2, g2-L
+    linear = jnp.concatenate([jnp.stack([-torque, torque], axis=1).reshape(6),
+                              -L.k_bearing * q[6:] - L.c_bearing * v[6:]])
+    motor = jnp.zeros(N_DOF).at[0].set(1.0) * (model.k_i * e_int - model.k_p * v[0])  # PI on the speed error -v[0]
+    return linear + L.f_const + motor + jnp.sum(L.load_map * loads, axis=1)
+
+
+def generalized_forces_by_stage(model: Model, t, q, v, e_int, friction=None):
+    """`generalized_forces` assembled stage by stage from `stage_state` and `mesh_forces`
+    (the readable form; a cross-check of the fused one in the tests)."""
     gb = model.gearbox
     f = jnp.zeros(N_DOF)
     # shafts / couplings between rotating bodies (m-p1, g1-p2, g2-L)
@@ -304,6 +489,6 @@ def _with_mean_stiffness(gearbox, stiffness_model):
     return eqx.tree_at(lambda g: g.mesh_stiffness, gearbox, stiffness_model)
 
 
-__all__ = ["Model", "build_model", "generalized_forces", "vector_field", "total_energy",
+__all__ = ["Model", "Layout", "build_model", "build_layout", "generalized_forces", "generalized_forces_by_stage", "vector_field", "total_energy",
            "static_equilibrium", "initial_state", "stage_state", "mesh_forces", "mean_friction_coefficient",
            "N_STATE", "N_DOF"]

@@ -11,6 +11,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from ._math import log as fast_log
+
 # Xu et al. (2007) regression coefficients b1..b9 (the thesis rounds them).
 XU_B = np.array([-8.916465, 1.03303, 1.036077, -0.354068, 2.812084, -0.100601, 0.752755, -0.390958, 0.620305])
 
@@ -76,8 +78,16 @@ def contact_kinematics(u, geom, omega_p, omega_g, load_per_length, e_eff) -> Kin
     0.5 mm for R only; `R = rho_p rho_g/((rho_p + rho_g) cos(beta_b))`;
     `P_h = sqrt(W' E'/(2 pi R))` with W' the normal load per unit contact-line length (N/m).
     """
-    rho_p = geom.L_AC + u
-    rho_g = geom.L_AB - geom.L_AC - u
+    return kinematics_at(u, geom.L_AC, geom.L_AB - geom.L_AC, jnp.cos(geom.beta_b), omega_p, omega_g,
+                         load_per_length, e_eff)
+
+
+def kinematics_at(u, L_AC, L_CB, cos_beta_b, omega_p, omega_g, load_per_length, e_eff) -> Kinematics:
+    """`contact_kinematics` with the geometry given as arrays that broadcast against `u`:
+    `L_AC`, `L_CB = L_AB - L_AC` (m) and `cos(beta_b)` (the fused vector field passes one
+    value per pair of both stages)."""
+    rho_p = L_AC + u
+    rho_g = L_CB - u
     u1 = omega_p * rho_p
     u2 = omega_g * rho_g
     v_s = u1 - u2
@@ -85,7 +95,7 @@ def contact_kinematics(u, geom, omega_p, omega_g, load_per_length, e_eff) -> Kin
     srr = v_s / jnp.maximum(v_e, VE_MIN)
     rp = jnp.maximum(rho_p, RHO_MIN)
     rg = jnp.maximum(rho_g, RHO_MIN)
-    radius = rp * rg / ((rp + rg) * jnp.cos(geom.beta_b))
+    radius = rp * rg / ((rp + rg) * cos_beta_b)
     w = jnp.maximum(load_per_length, 0.0)
     p_h = jnp.sqrt(w * e_eff / (2.0 * jnp.pi * radius) + PH_MIN**2)
     return Kinematics(u1, u2, v_s, v_e, srr, radius, p_h, rho_p, rho_g)
@@ -102,7 +112,9 @@ def xu_kahraman_mu(p_hertz, srr, v_e, eta0, radius, roughness):
     viscosity (Pa s), `radius` (m), `roughness` composite rms roughness (m).
 
     Evaluated in log form (one `exp` of a sum of logs), which is the same number with
-    fewer transcendental calls in the time loop. mu -> 0 as SR -> 0 (b3 > 1).
+    fewer transcendental calls in the time loop; the four logarithms of per-point values
+    use `gearjax._math.log` (2 ulp of `jnp.log`, 2.4x faster on XLA:CPU). mu -> 0 as
+    SR -> 0 (b3 > 1).
     """
     b = XU_B
     ph = p_hertz * 1e-9
@@ -114,8 +126,8 @@ def xu_kahraman_mu(p_hertz, srr, v_e, eta0, radius, roughness):
     a_safe = jnp.where(pos, a, 1.0)
     x = a * ph * lg
     log_mu = (b[0] + b[3] * x + b[4] * jnp.exp(-x) + b[8] * jnp.exp(roughness * 1e6)
-              + b[1] * jnp.log(ph) + b[2] * jnp.log(a_safe) + b[5] * jnp.log(jnp.maximum(v_e, VE_MIN))
-              + b[6] * jnp.log(nu0) + b[7] * jnp.log(radius))
+              + b[1] * fast_log(ph) + b[2] * fast_log(a_safe) + b[5] * fast_log(jnp.maximum(v_e, VE_MIN))
+              + b[6] * jnp.log(nu0) + b[7] * fast_log(radius))
     return jnp.where(pos, jnp.exp(log_mu), 0.0)
 
 

@@ -192,3 +192,50 @@ def test_loaded_initial_state_shortens_the_start_up_transient(thesis):
     assert dev["loaded"] < 0.2 * dev["static"], dev
     with pytest.raises(ValueError, match="init = 'warm' is not known"):
         gj.simulate(gb, op, duration=0.01, init="warm")
+
+
+def _spur_version(stage):
+    """The stage with beta = 0 (and a profile shift that avoids interference)."""
+    import inspect
+
+    kw = {nm: getattr(stage, nm) for nm in inspect.signature(type(stage).__init__).parameters
+          if nm != "self" and hasattr(stage, nm)}
+    kw.update(beta=0.0, n_pairs=None, hand=1, x_p=0.4, x_g=-0.4, r_a_p=None, r_a_g=None)
+    pos = [kw.pop(k) for k in ("z_p", "z_g", "m_n", "beta", "b", "mass_p", "mass_g")]
+    return type(stage)(*pos, **kw)
+
+
+def _fused_cases(gb):
+    cases = {
+        "ehl": gb,
+        "constant": eqx.tree_at(lambda g: g.friction, gb, gj.ConstantFriction(mu=0.05)),
+        "none": eqx.tree_at(lambda g: g.friction, gb, gj.NoFriction()),
+        "wear": gj.with_wear(gj.with_wear(gb, 0.05), 0.03, stage=2, gear="gear"),
+        "breakage_gear_stage2": gj.with_breakage(gb, gj.ToothBreakage(0.3, "triangular", "gear", 1), stage=2),
+        "spur_stage1": eqx.tree_at(lambda g: g.stages[0], gb, _spur_version(gb.stages[0])),
+        "spur_both": eqx.tree_at(lambda g: g.stages, gb, tuple(_spur_version(s) for s in gb.stages)),
+    }
+    for mode in ("rectangular", "triangular", "slice"):
+        cases[f"breakage_{mode}"] = gj.with_breakage(gb, gj.ToothBreakage(0.4, mode, "pinion", 2), stage=1)
+    return cases
+
+
+def test_fused_forces_equal_the_per_stage_assembly(thesis):
+    """`generalized_forces` evaluates both stages' pairs, flanks and Gauss points as one
+    array; it must give what the readable per-stage form gives (`stage_state` and
+    `mesh_forces`), for every friction model, wear, every breakage mode and spur stages.
+    Measured: 1.4e-12 at worst (spur stage 2, the component relative to itself)."""
+    from gearjax.dynamics import generalized_forces, generalized_forces_by_stage
+
+    gb, op = thesis
+    rng = np.random.default_rng(0)
+    for name, g in _fused_cases(gb).items():
+        m = build_model(g, op)
+        q0 = np.asarray(static_equilibrium(m))
+        for _ in range(6):
+            q = q0 + rng.normal(size=18) * np.r_[np.full(6, 1e-4), np.full(12, 1e-7)]
+            v = rng.normal(size=18) * np.r_[np.full(6, 0.1), np.full(12, 1e-4)]
+            t = rng.uniform(0.0, 0.05)
+            a = np.asarray(generalized_forces_by_stage(m, t, q, v, 0.01))
+            b = np.asarray(generalized_forces(m, t, q, v, 0.01))
+            np.testing.assert_allclose(b, a, rtol=1e-11, atol=1e-12 * np.abs(a).max(), err_msg=name)

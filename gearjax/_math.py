@@ -1,0 +1,66 @@
+"""A float64 natural logarithm that XLA:CPU vectorises.
+
+XLA:CPU lowers float64 `log` to a call per element (3.5-6 ns each inside the
+integrator's loop on the development machine), while its `exp` and `tanh` are emitted
+as vector code (1.2-1.7 ns). The EHL friction coefficient takes four logarithms at
+every Gauss point of every contact segment, four times per RK4 step, so `jnp.log` was
+the largest single cost of the vector field (benchmarks/README.md, "Forward cost").
+
+`log` below splits the IEEE-754 bits into exponent and mantissa and evaluates
+`2 atanh(s)`, `s = (m - 1)/(m + 1)` with m in [1/sqrt 2, sqrt 2), by its Taylor series
+to s^21 (|s| <= 0.1716, truncation < 1e-17 relative). Measured against `numpy.log`
+on 2e5 values spanning 1e-13 to 1e13: at most 2 ulp (tests/test_math.py). It is
+1.4 ns per element in the same loop. Its derivative is defined as 1/x
+(`jax.custom_jvp`), so `grad`, `jvp` and `vmap` behave as for `jnp.log`.
+
+Special arguments give what `jnp.log` gives under XLA:CPU, which flushes subnormals to
+zero: -inf for zero and subnormals, NaN for negative numbers and NaN, inf for inf, so
+no NaN is hidden. They are selected, not computed by `jnp.log`, which would cost the
+slow call again.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that e * _LN2_HI is exact
+_LN2_LO = 1.90821492927058770002e-10
+_SQRT2 = 1.4142135623730951
+_TINY = np.finfo(np.float64).tiny
+_COEF = tuple(1.0 / (2 * k + 1) for k in range(11))  # 1, 1/3, ..., 1/21
+
+
+def _log_core(x):
+    bits = lax.bitcast_convert_type(x, jnp.int64)
+    e = (bits >> 52) - 1023
+    m = lax.bitcast_convert_type((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000, jnp.float64)  # [1, 2)
+    big = m > _SQRT2
+    m = jnp.where(big, 0.5 * m, m)
+    ef = e.astype(jnp.float64) + jnp.where(big, 1.0, 0.0)
+    f = m - 1.0
+    s = f / (2.0 + f)
+    s2 = s * s
+    p = _COEF[-1]
+    for c in _COEF[-2::-1]:
+        p = p * s2 + c
+    r = ef * _LN2_HI + (2.0 * s * p + ef * _LN2_LO)
+    r = jnp.where(x < _TINY, -jnp.inf, r)  # zero and (flushed) subnormals
+    r = jnp.where(x == jnp.inf, jnp.inf, r)
+    return jnp.where((x < 0.0) | jnp.isnan(x), jnp.nan, r)
+
+
+@jax.custom_jvp
+def log(x):
+    """Natural logarithm of a float64 array, `jnp.log` to 2 ulp (see the module text)."""
+    x = jnp.asarray(x, dtype=jnp.float64)
+    return _log_core(x)
+
+
+@log.defjvp
+def _log_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    x = jnp.asarray(x, dtype=jnp.float64)
+    return _log_core(x), dx / x

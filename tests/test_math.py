@@ -1,0 +1,35 @@
+"""gearjax._math.log, the vectorised float64 logarithm of the friction coefficient."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gearjax._math import log
+
+
+def test_log_within_two_ulp_of_numpy():
+    x = np.exp(np.random.default_rng(0).uniform(-30.0, 30.0, 200_000))
+    x = np.concatenate([x, [1.0, 2.0, 0.5, np.sqrt(2.0), np.nextafter(np.sqrt(2.0), 3.0), 1.7e308, 2.3e-308]])
+    got = np.asarray(log(jnp.asarray(x)))
+    ref = np.log(x)
+    ulp = np.abs(got - ref) / np.spacing(np.maximum(np.abs(ref), np.finfo(float).tiny))
+    assert ulp.max() <= 2.0, ulp.max()
+    assert got[np.flatnonzero(x == 1.0)[0]] == 0.0
+
+
+def test_log_special_values_equal_jnp_log():
+    x = jnp.array([0.0, -0.0, -1.0, -np.inf, np.inf, np.nan, 5e-324, 1e-310])
+    got, ref = np.asarray(log(x)), np.asarray(jnp.log(x))
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+    ok = ~np.isnan(ref)
+    np.testing.assert_array_equal(got[ok], ref[ok])  # -inf, -inf, inf; XLA flushes subnormals
+
+
+def test_log_transformations():
+    x = jnp.array([1e-6, 0.3, 1.0, 7.5, 4e9])
+    np.testing.assert_allclose(jax.vmap(jax.grad(log))(x), 1.0 / x, rtol=1e-15)
+    _, t = jax.jvp(log, (x,), (jnp.ones_like(x),))
+    np.testing.assert_allclose(t, 1.0 / x, rtol=1e-15)
+    np.testing.assert_array_equal(jax.jit(log)(x), log(x))
+    fd = (log(x * (1 + 1e-6)) - log(x * (1 - 1e-6))) / (2e-6 * x)
+    np.testing.assert_allclose(fd * x, 1.0, rtol=1e-8)
