@@ -48,10 +48,16 @@ class Model(NamedTuple):
 
 
 # Indices in q of the two stages' pinion / gear rotations and the y (line of action), z
-# (axial) and x (friction direction) translations of their bodies.
-_IP, _IG = np.array([ROT["p1"], ROT["p2"]]), np.array([ROT["g1"], ROT["g2"]])
-_XP, _XG = np.array([trans_index(0, 0), trans_index(2, 0)]), np.array([trans_index(1, 0), trans_index(3, 0)])
-_YP, _YG, _ZP, _ZG = _XP + 1, _XG + 1, _XP + 2, _XG + 2
+# (axial) and x (friction direction) translations of their bodies, as strided slices
+# (XLA fuses a slice into its consumer; a gather by an index array is a kernel of its own).
+_IP, _IG = slice(ROT["p1"], ROT["p2"] + 1, 2), slice(ROT["g1"], ROT["g2"] + 1, 2)
+_XP, _XG = slice(trans_index(0, 0), trans_index(2, 0) + 1, 6), slice(trans_index(1, 0), trans_index(3, 0) + 1, 6)
+_YP, _YG = slice(_XP.start + 1, _XP.stop + 1, 6), slice(_XG.start + 1, _XG.stop + 1, 6)
+_ZP, _ZG = slice(_XP.start + 2, _XP.stop + 2, 6), slice(_XG.start + 2, _XG.stop + 2, 6)
+
+
+def _index(sl: slice, j: int) -> int:
+    return range(sl.start, sl.stop, sl.step)[j]
 
 
 class Layout(NamedTuple):
@@ -121,15 +127,16 @@ def build_layout(gearbox, geoms, omega, l_mean, c_mesh, e_eff, feedforward, load
     r_bp, r_bg = stages(lambda j: geoms[j].r_bp), stages(lambda j: geoms[j].r_bg)
     A = jnp.zeros((N_DOF, 8))
     for j in range(2):
-        A = A.at[_IP[j], j].set(-r_bp[j]).at[_IG[j], j].set(r_bg[j])
-        A = A.at[_YP[j], j].set(-1.0).at[_YG[j], j].set(1.0)
-        A = A.at[_ZP[j], j].set(-tan_axial[j]).at[_ZG[j], j].set(tan_axial[j])
-        A = A.at[_XP[j], 2 + j].set(1.0).at[_XG[j], 2 + j].set(-1.0)
-        A = A.at[_IP[j], 4 + j].set(-1.0).at[_IG[j], 6 + j].set(1.0)
+        ip, ig = _index(_IP, j), _index(_IG, j)
+        A = A.at[ip, j].set(-r_bp[j]).at[ig, j].set(r_bg[j])
+        A = A.at[_index(_YP, j), j].set(-1.0).at[_index(_YG, j), j].set(1.0)
+        A = A.at[_index(_ZP, j), j].set(-tan_axial[j]).at[_index(_ZG, j), j].set(tan_axial[j])
+        A = A.at[_index(_XP, j), 2 + j].set(1.0).at[_index(_XG, j), 2 + j].set(-1.0)
+        A = A.at[ip, 4 + j].set(-1.0).at[ig, 6 + j].set(1.0)
     spur = np.array([s.spur for s in st])[stage]
     return Layout(
         r_bp=r_bp, r_bg=r_bg, tan_axial=tan_axial,
-        omega_p=jnp.stack([omega[_IP[0]], omega[_IP[1]]]), omega_g=jnp.stack([omega[_IG[0]], omega[_IG[1]]]),
+        omega_p=omega[_IP], omega_g=omega[_IG],
         k_l=stages(lambda j: st[j].stiffness_density), l_mean=jnp.stack(l_mean), c_mesh=jnp.stack(c_mesh),
         inv_cos_bb=1.0 / stages(lambda j: jnp.cos(geoms[j].beta_b)),
         offset=pairs(lambda j: geoms[j].p_bt) * local + pairs(lambda j: st[j].mesh_phase),
@@ -270,8 +277,8 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
     is0 = stage == 0
     ind = np.eye(2)[:, stage]  # (2, P) stage indicator
 
-    def per_pair(x):
-        return jnp.concatenate([jnp.broadcast_to(x[0], (n1,)), jnp.broadcast_to(x[1], (P - n1,))])
+    def per_pair(x):  # (2,) stage values -> (P,)
+        return jnp.where(is0, x[0], x[1])
 
     def deflection(x):
         return L.r_bp * x[_IP] - L.r_bg * x[_IG] + x[_YP] - x[_YG] + L.tan_axial * (x[_ZP] - x[_ZG])
@@ -299,7 +306,7 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
     F = K * defl + L.c_mesh * defl_dot
     # friction_loads of both stages at once (see there for the formulas)
     w = jnp.maximum(F * L.inv_cos_bb, 0.0) / jnp.maximum(l_sum, 1e-9)  # N/m per stage
-    w_pair = jnp.where(is0, w[0], w[1])[:, None, None]
+    w_pair = per_pair(w)[:, None, None]
     wp = per_pair(L.omega_p + v[_IP])[:, None, None]
     wg = per_pair(L.omega_g + v[_IG])[:, None, None]
     kin = kinematics_at(segs.u, L.L_AC[:, None, None], L.L_CB[:, None, None], L.cos_bb[:, None, None],
