@@ -16,21 +16,47 @@ from .dynamics import N_DOF, N_STATE, build_model, generalized_forces, initial_s
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 
 
-class RK4(diffrax.AbstractERK):
-    """Classical 4th-order Runge-Kutta. It has no embedded error estimate (`b_error` is
-    zero), so it is for fixed steps (`ConstantStepSize`) only; dense output by cubic
-    Hermite interpolation."""
+class RK4(diffrax.AbstractSolver):
+    """Classical 4th-order Runge-Kutta for fixed steps (`ConstantStepSize`); it has no
+    error estimate. Dense output by cubic Hermite interpolation from the first and last
+    stage, as diffrax does for its Runge-Kutta solvers.
 
-    tableau: ClassVar[diffrax.ButcherTableau] = diffrax.ButcherTableau(
-        c=np.array([0.5, 0.5, 1.0]),
-        b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
-        b_error=np.zeros(4),
-        a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
-    )
+    The four stages are written out rather than run through diffrax's Butcher-tableau
+    machinery (`AbstractERK`), which evaluates the stages in an inner `while` loop with
+    buffer updates; the result is the same to rounding and the step 3-4 us cheaper
+    (benchmarks/README.md, "Forward cost").
+    """
+
+    term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
 
     def order(self, terms):
         return 4
+
+    def init(self, terms, t0, t1, y0, args):
+        return None
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del solver_state, made_jump
+        control = terms.contr(t0, t1)
+        t_half = t0 + 0.5 * (t1 - t0)
+
+        def increment(t, y):  # f(t, y) dt
+            return terms.vf_prod(t, y, args, control)
+
+        def shifted(k, c):
+            return jax.tree_util.tree_map(lambda a, b: a + c * b, y0, k)
+
+        k1 = increment(t0, y0)
+        k2 = increment(t_half, shifted(k1, 0.5))
+        k3 = increment(t_half, shifted(k2, 0.5))
+        k4 = increment(t1, shifted(k3, 1.0))
+        y1 = jax.tree_util.tree_map(lambda y, a, b, c, d: y + (a + 2.0 * b + 2.0 * c + d) / 6.0, y0, k1, k2, k3, k4)
+        k = jax.tree_util.tree_map(lambda a, d: jnp.stack([a, d]), k1, k4)
+        return y1, None, dict(y0=y0, y1=y1, k=k), None, diffrax.RESULTS.successful
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
 
 
 SOLVERS = {"rk4": RK4, "tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8,
