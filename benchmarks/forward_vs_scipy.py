@@ -7,7 +7,8 @@ gearjax's RK4 at dt = 0.5 us. (A 1.3-s harmonic comparison would take the SciPy 
 tens of minutes; the trajectory error over a window bounds the harmonic error, and the
 reference matches gearjax to 1e-11 at equal steps, tests/test_reference.py.) The wall time
 per simulated second of the reference is extrapolated from the window; gearjax's is
-measured over the window after compilation.
+measured over the window after compilation, as the best of 5 calls (one call over a
+0.01 s window is 20-40 ms, where one-off timings on the shared machine vary by 2x).
 
     python benchmarks/forward_vs_scipy.py [--window 0.01] [--quick] [--json OUT]
 """
@@ -30,14 +31,17 @@ import reference_numpy as ref_np  # noqa: E402
 import gearjax as gj  # noqa: E402
 
 
-def gearjax_run(gb, op, window, **kw):
+def gearjax_run(gb, op, window, repeats=5, **kw):
     kw = {"init": "static", **kw}  # the reference starts from the friction-free equilibrium too
     r = gj.simulate(gb, op, duration=window, settle=0.0, **kw)
     jax.block_until_ready(r.q)  # compile
-    t0 = time.perf_counter()
-    r = gj.simulate(gb, op, duration=window, settle=0.0, **kw)
-    jax.block_until_ready(r.q)
-    return np.asarray(r.t), np.asarray(r.q), time.perf_counter() - t0
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        r = gj.simulate(gb, op, duration=window, settle=0.0, **kw)
+        jax.block_until_ready(r.q)
+        best = min(best, time.perf_counter() - t0)
+    return np.asarray(r.t), np.asarray(r.q), best
 
 
 def equal_accuracy_cost(rows):
@@ -68,7 +72,7 @@ def main(argv=None):
     gb, op = gj.load_gearbox()
     fs = 50_000.0
     # fine reference
-    t_ref, q_ref, _ = gearjax_run(gb, op, window, dt=5e-7, fs=fs)
+    t_ref, q_ref, _ = gearjax_run(gb, op, window, repeats=1, dt=5e-7, fs=fs)
     scale = np.abs(q_ref[:, 6:]).max()
     rows = []
 

@@ -139,9 +139,10 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     `init="loaded"` (default) includes the mean friction loads in that equilibrium and
     presets the speed controller's integral (`dynamics.initial_state`), which shortens
     the start-up transient; `init="static"` starts friction-free (v = 0, integral 0).
-    `adjoint`: "reverse" (default; `jax.grad` through diffrax's checkpointed adjoint) or
-    "forward" (diffrax `ForwardMode`, for `jax.jacfwd` / `jax.jvp`, e.g. the calibration's
-    Jacobian).
+    `adjoint`: "reverse" (default; `jax.grad` through diffrax's checkpointed adjoint,
+    with fixed steps a checkpoint at every step: about 330 bytes per step, 95 MB for the
+    default 1.3 s) or "forward" (diffrax `ForwardMode`, for `jax.jacfwd` / `jax.jvp`,
+    e.g. the calibration's Jacobian).
 
     **Arguments:** `gearbox`, `op`; keyword-only: `duration`, `settle` (s); `dt` step
     (s; the initial step when `adaptive`); `solver` one of `rk4` (default), `tsit5`,
@@ -227,7 +228,11 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
         term, SOLVERS[solver](), t0=0.0, t1=t1, dt0=dt, y0=y0, args=model,
         saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller, max_steps=max_steps,
         throw=False, progress_meter=progress,
-        adjoint=diffrax.ForwardMode() if adjoint == "forward" else diffrax.RecursiveCheckpointAdjoint(),
+        adjoint=diffrax.ForwardMode() if adjoint == "forward" else diffrax.RecursiveCheckpointAdjoint(
+            # fixed steps: a checkpoint at every step (about 330 bytes each), so the
+            # backward pass recomputes nothing: 30 % faster than diffrax's default of
+            # sqrt(2 max_steps) checkpoints (benchmarks/README.md, "gradient")
+            checkpoints=None if adaptive else max_steps),
     )
     ys = sol.ys
     max_steps_hit = sol.result == diffrax.RESULTS.max_steps_reached
