@@ -3,7 +3,8 @@ converged mesh harmonics, and the operation count of one vector-field evaluation
 
     python benchmarks/batch_and_gradient.py [--quick] [--json OUT] [--skip-gradient]
 
-- batch: us per trajectory-step for vmap batches of 1, 8, 32, 128 (wear ratios spread
+- batch: us per trajectory-step for vmap batches of 1, 8, 32, 128, fused and per-stage
+  equations of motion (`simulate(form=...)`; wear ratios spread
   over 0-10 %), RK4 in a `lax.scan`, EHL friction, dt = 5 us;
 - compile: first-call minus second-call time of `simulate` (forward) and of
   `jax.grad` of a harmonic loss (gradient);
@@ -37,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from forward_step import make_run  # noqa: E402
 
 import gearjax as gj  # noqa: E402
-from gearjax.dynamics import build_model, static_equilibrium, vector_field  # noqa: E402
+from gearjax.dynamics import FORMS, build_model, static_equilibrium, vector_field  # noqa: E402
 
 
 def timed(f, *args):
@@ -46,8 +47,8 @@ def timed(f, *args):
     return out, time.perf_counter() - t0
 
 
-def batch_scaling(gb, op, sizes, steps):
-    run = make_run(steps)
+def batch_scaling(gb, op, sizes, steps, form="fused"):
+    run = make_run(steps, vector_field=FORMS[form][0])
 
     @eqx.filter_jit
     def batched(ratios):
@@ -58,7 +59,7 @@ def batch_scaling(gb, op, sizes, steps):
         r = jnp.linspace(0.0, 0.1, n)
         _, first = timed(batched, r)
         _, el = timed(batched, r)
-        rows.append({"batch": n, "us_per_trajectory_step": el / (n * steps) * 1e6, "first_call_s": first})
+        rows.append({"batch": n, "form": form, "us_per_trajectory_step": el / (n * steps) * 1e6, "first_call_s": first})
     return rows
 
 
@@ -109,6 +110,7 @@ def harmonics_time(gb, op, tol=0.01):
         t0 = time.perf_counter()
         lines(best["settle_s"], best["duration_s"])
         out["after_compile_s"] = time.perf_counter() - t0
+    lines(0.3, 1.0)  # compile (settle 0.3 s with a 1 s window is not in the grid)
     t0 = time.perf_counter()
     lines(0.3, 1.0)
     out["default_after_compile_s"] = time.perf_counter() - t0
@@ -150,10 +152,10 @@ def main(argv=None):
     out = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
            "devices": [str(d) for d in jax.devices()]}
     sizes, steps = ((1, 2), 20) if a.quick else ((1, 8, 32, 128), 2000)
-    out["batch"] = batch_scaling(gb, op, sizes, steps)
-    print(f"{'batch':>6s} {'us per trajectory-step':>24s} {'first call (s)':>15s}")
+    out["batch"] = batch_scaling(gb, op, sizes, steps, "fused") + batch_scaling(gb, op, sizes, steps, "by_stage")
+    print(f"{'batch':>6s} {'form':>9s} {'us per trajectory-step':>24s} {'first call (s)':>15s}")
     for r in out["batch"]:
-        print(f"{r['batch']:6d} {r['us_per_trajectory_step']:24.2f} {r['first_call_s']:15.1f}")
+        print(f"{r['batch']:6d} {r['form']:>9s} {r['us_per_trajectory_step']:24.2f} {r['first_call_s']:15.1f}")
     out["ops"] = op_count(gb, op)
     o = out["ops"]
     print(f"vector field: {o['flops']:.0f} flops + {o['transcendentals']:.0f} transcendentals per evaluation; "

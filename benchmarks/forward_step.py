@@ -22,7 +22,7 @@ import gearjax as gj
 from gearjax.dynamics import build_model, static_equilibrium, vector_field
 
 
-def make_run(n_steps: int, dt: float = 5e-6):
+def make_run(n_steps: int, dt: float = 5e-6, vector_field=vector_field):
     @jax.jit
     def run(gb, op):
         m = build_model(gb, op)

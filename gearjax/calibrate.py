@@ -236,7 +236,8 @@ class Problem:
         hs, sbs = tuple(range(1, self.H + 1)), tuple(range(1, self.K + 1))
 
         def one(op):
-            r = simulate(gb, op, duration=s.duration, settle=s.settle, dt=s.dt, adjoint=adjoint, throw=False)
+            r = simulate(gb, op, duration=s.duration, settle=s.settle, dt=s.dt, adjoint=adjoint, throw=False,
+                         form="by_stage")  # vmapped over the operating points
             ml = mesh_lines(r, harmonics=hs, sidebands=sbs)
             return ml.harmonics, ml.sidebands, r.status
 

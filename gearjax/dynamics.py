@@ -348,10 +348,22 @@ def generalized_forces_by_stage(model: Model, t, q, v, e_int, friction=None):
 
 
 def vector_field(t, y, model: Model):
-    """`dy/dt` of the 37-value state (diffrax signature `(t, y, args)`)."""
+    """`dy/dt` of the 37-value state (diffrax signature `(t, y, args)`), with the fused
+    `generalized_forces`: the faster form for one trajectory in reverse mode."""
     q, v, e_int = y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF]
     acc = generalized_forces(model, t, q, v, e_int) / model.mass
     return jnp.concatenate([v, acc, (-v[0])[None]])
+
+
+def vector_field_by_stage(t, y, model: Model):
+    """`vector_field` with `generalized_forces_by_stage`: the faster form under `vmap` and
+    in forward mode (`jax.jvp`, `jax.jacfwd`) on XLA:CPU (benchmarks/README.md)."""
+    q, v, e_int = y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF]
+    acc = generalized_forces_by_stage(model, t, q, v, e_int) / model.mass
+    return jnp.concatenate([v, acc, (-v[0])[None]])
+
+
+FORMS = {"fused": (vector_field, generalized_forces), "by_stage": (vector_field_by_stage, generalized_forces_by_stage)}
 
 
 def total_energy(model: Model, t, y):
@@ -496,6 +508,6 @@ def _with_mean_stiffness(gearbox, stiffness_model):
     return eqx.tree_at(lambda g: g.mesh_stiffness, gearbox, stiffness_model)
 
 
-__all__ = ["Model", "Layout", "build_model", "build_layout", "generalized_forces", "generalized_forces_by_stage", "vector_field", "total_energy",
+__all__ = ["Model", "Layout", "FORMS", "vector_field_by_stage", "build_model", "build_layout", "generalized_forces", "generalized_forces_by_stage", "vector_field", "total_energy",
            "static_equilibrium", "initial_state", "stage_state", "mesh_forces", "mean_friction_coefficient",
            "N_STATE", "N_DOF"]

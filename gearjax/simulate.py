@@ -12,51 +12,31 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _validation as V
-from .dynamics import N_DOF, N_STATE, build_model, generalized_forces, initial_state, static_equilibrium, vector_field
+from .dynamics import FORMS, N_DOF, N_STATE, build_model, initial_state, static_equilibrium
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 
 
-class RK4(diffrax.AbstractSolver):
-    """Classical 4th-order Runge-Kutta for fixed steps (`ConstantStepSize`); it has no
-    error estimate. Dense output by cubic Hermite interpolation from the first and last
-    stage, as diffrax does for its Runge-Kutta solvers.
+class RK4(diffrax.AbstractERK):
+    """Classical 4th-order Runge-Kutta. It has no embedded error estimate (`b_error` is
+    zero), so it is for fixed steps (`ConstantStepSize`) only; dense output by cubic
+    Hermite interpolation.
 
-    The four stages are written out rather than run through diffrax's Butcher-tableau
-    machinery (`AbstractERK`), which evaluates the stages in an inner `while` loop with
-    buffer updates; the result is the same to rounding and the step 3-4 us cheaper
-    (benchmarks/README.md, "Forward cost").
-    """
+    Through diffrax's tableau machinery, which runs the four stages in an inner loop. A
+    version with the stages written out was 3 us per step faster for one trajectory
+    (18.1 against 15.0 us in `simulate`) but compiled 10 s slower in the calibration's
+    batched forward-mode Jacobian (31.3 against 21.2 s) and ran no faster there
+    (benchmarks/README.md, "Forward cost"), so it was not kept."""
 
-    term_structure: ClassVar = diffrax.AbstractTerm
+    tableau: ClassVar[diffrax.ButcherTableau] = diffrax.ButcherTableau(
+        c=np.array([0.5, 0.5, 1.0]),
+        b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
+        b_error=np.zeros(4),
+        a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
+    )
     interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
 
     def order(self, terms):
         return 4
-
-    def init(self, terms, t0, t1, y0, args):
-        return None
-
-    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
-        del solver_state, made_jump
-        control = terms.contr(t0, t1)
-        t_half = t0 + 0.5 * (t1 - t0)
-
-        def increment(t, y):  # f(t, y) dt
-            return terms.vf_prod(t, y, args, control)
-
-        def shifted(k, c):
-            return jax.tree_util.tree_map(lambda a, b: a + c * b, y0, k)
-
-        k1 = increment(t0, y0)
-        k2 = increment(t_half, shifted(k1, 0.5))
-        k3 = increment(t_half, shifted(k2, 0.5))
-        k4 = increment(t1, shifted(k3, 1.0))
-        y1 = jax.tree_util.tree_map(lambda y, a, b, c, d: y + (a + 2.0 * b + 2.0 * c + d) / 6.0, y0, k1, k2, k3, k4)
-        k = jax.tree_util.tree_map(lambda a, d: jnp.stack([a, d]), k1, k4)
-        return y1, None, dict(y0=y0, y1=y1, k=k), None, diffrax.RESULTS.successful
-
-    def func(self, terms, t0, y0, args):
-        return terms.vf(t0, y0, args)
 
 
 SOLVERS = {"rk4": RK4, "tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8,
@@ -130,7 +110,7 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
              dt: float = 5e-6, fs: float | None = None, solver: str = "rk4", adaptive: bool = False,
              rtol: float = 1e-6, atol: float = 1e-9, max_steps: int | None = None,
              friction=None, y0_offset=None, throw: bool = True, progress: bool = False, init: str = "loaded",
-             adjoint: str = "reverse") -> Response:
+             adjoint: str = "reverse", form: str = "auto") -> Response:
     """Simulate the gearbox at an operating point and return a `Response`.
 
     Starts at the steady speed from the static equilibrium under the mean load (mean
@@ -139,10 +119,17 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     `init="loaded"` (default) includes the mean friction loads in that equilibrium and
     presets the speed controller's integral (`dynamics.initial_state`), which shortens
     the start-up transient; `init="static"` starts friction-free (v = 0, integral 0).
-    `adjoint`: "reverse" (default; `jax.grad` through diffrax's checkpointed adjoint,
-    with fixed steps a checkpoint at every step: about 330 bytes per step, 95 MB for the
-    default 1.3 s) or "forward" (diffrax `ForwardMode`, for `jax.jacfwd` / `jax.jvp`,
-    e.g. the calibration's Jacobian).
+    `adjoint`: "reverse" (default; `jax.grad` through diffrax's checkpointed adjoint) or
+    "forward" (diffrax `ForwardMode`, for `jax.jacfwd` / `jax.jvp`, e.g. the calibration's
+    Jacobian).
+    `form` of the equations of motion, the same numbers to 1e-11 either way:
+    "fused" evaluates both stages' contact points as one array (`generalized_forces`;
+    for one trajectory 1.8x faster forward and 1.4x faster under `jax.grad`), "by_stage"
+    stage by stage (`generalized_forces_by_stage`; 1.8x faster under `jax.vmap` at batch
+    16 and 1.5x faster for `jax.jacfwd` of 3 parameters; 0.05 s + 0.1 s runs, the 2-core
+    development machine). "auto" (default) takes
+    "by_stage" with `adjoint="forward"` and "fused" otherwise; pass `form="by_stage"` when
+    you `vmap` `simulate` yourself (`gj.sweep` and the calibration do).
 
     **Arguments:** `gearbox`, `op`; keyword-only: `duration`, `settle` (s); `dt` step
     (s; the initial step when `adaptive`); `solver` one of `rk4` (default), `tsit5`,
@@ -169,6 +156,10 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         gearbox = eqx.tree_at(lambda g: g.friction, gearbox, friction)
     if adjoint not in ("reverse", "forward"):
         raise ValueError(f"adjoint = {adjoint!r} is not known: 'reverse' (jax.grad) or 'forward' (jax.jacfwd)")
+    if form not in ("auto", *FORMS):
+        raise ValueError(f"form = {form!r} is not known: 'auto', 'fused' or 'by_stage'")
+    if form == "auto":
+        form = "by_stage" if adjoint == "forward" else "fused"
     if init not in ("loaded", "static"):
         raise ValueError(f"init = {init!r} is not known: 'loaded' (mean friction loads included) or 'static'")
     n_out = int(round(duration * fs))
@@ -181,7 +172,7 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         raise ValueError(f"y0_offset has shape {np.shape(y0_offset)}; it needs shape ({N_STATE},): q (18), v (18), speed-error integral (1)")
     resp = _simulate(gearbox, op, jnp.asarray(y0_offset, dtype=float), n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
                      solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
-                     progress=_progress_meter(progress), init=init, adjoint=adjoint)
+                     progress=_progress_meter(progress), init=init, adjoint=adjoint, form=form)
     if throw:
         if V.is_concrete(resp.status):
             code = int(resp.status)
@@ -214,7 +205,7 @@ def _progress_meter(progress: bool):
 
 @eqx.filter_jit
 def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress,
-              init="loaded", adjoint="reverse"):
+              init="loaded", adjoint="reverse", form="fused"):
     model = build_model(gearbox, op)
     if init == "loaded":
         y0 = initial_state(model) + y0_offset
@@ -222,17 +213,15 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
         y0 = jnp.concatenate([static_equilibrium(model), jnp.zeros(N_DOF + 1)]) + y0_offset
     ts = settle + jnp.arange(n_out) / fs
     t1 = settle + n_out / fs
+    vector_field = FORMS[form][0]
+    generalized_forces_by_stage = FORMS["by_stage"][1]
     term = diffrax.ODETerm(vector_field)
     controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmax=1e-4) if adaptive else diffrax.ConstantStepSize()
     sol = diffrax.diffeqsolve(
         term, SOLVERS[solver](), t0=0.0, t1=t1, dt0=dt, y0=y0, args=model,
         saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller, max_steps=max_steps,
         throw=False, progress_meter=progress,
-        adjoint=diffrax.ForwardMode() if adjoint == "forward" else diffrax.RecursiveCheckpointAdjoint(
-            # fixed steps: a checkpoint at every step (about 330 bytes each), so the
-            # backward pass recomputes nothing: 30 % faster than diffrax's default of
-            # sqrt(2 max_steps) checkpoints (benchmarks/README.md, "gradient")
-            checkpoints=None if adaptive else max_steps),
+        adjoint=diffrax.ForwardMode() if adjoint == "forward" else diffrax.RecursiveCheckpointAdjoint(),
     )
     ys = sol.ys
     max_steps_hit = sol.result == diffrax.RESULTS.max_steps_reached
@@ -249,8 +238,8 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     v = jnp.where(ok, v, 0.0)
     ys_safe = jnp.where(ok, ys, 0.0)
 
-    def acc_at(t, y):
-        return generalized_forces(model, t, y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF])[6:] / model.mass[6:]
+    def acc_at(t, y):  # vmapped over the samples: the per-stage form is the faster and smaller one there
+        return generalized_forces_by_stage(model, t, y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF])[6:] / model.mass[6:]
 
     acc = jax.vmap(acc_at)(ts, ys_safe)
     sensor = gearbox.sensor.gain * acc @ gearbox.sensor.weights

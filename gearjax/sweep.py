@@ -250,7 +250,7 @@ class Runner:
             g, o = gearbox, op
             for i, n in enumerate(self.names):
                 g, o = PARAMETERS[n][3](g, o, v[i])
-            r = simulate(g, o, duration=s.duration, settle=s.settle, dt=s.dt, throw=False)
+            r = simulate(g, o, duration=s.duration, settle=s.settle, dt=s.dt, throw=False, form="by_stage")
             ml = mesh_lines(r, harmonics=hs, sidebands=sbs, sideband_shafts=shafts)
             return ml.harmonics, ml.sidebands, rms(r.sensor), r.status
 
