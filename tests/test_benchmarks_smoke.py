@@ -47,7 +47,7 @@ def test_work_precision_quick(tmp_path):
 @pytest.mark.slow
 def test_batch_and_gradient_quick(tmp_path):
     out = load("batch_and_gradient").main(["--quick", "--json", str(tmp_path / "b.json")])
-    assert [r["batch"] for r in out["batch"]] == [1, 2]
+    assert [(r["batch"], r["form"]) for r in out["batch"]] == [(1, "fused"), (2, "fused"), (1, "by_stage"), (2, "by_stage")]
     assert out["ops"]["flops"] > 0 and out["ops"]["transcendentals"] > 0
     assert all(abs(g) > 0 for g in out["gradient"]["grad"])
 
