@@ -264,7 +264,7 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
     Fused form: both stages' pairs, flanks and Gauss points are evaluated as one array
     (`Layout`), so an evaluation is a few XLA kernels. It equals the per-stage sum of
     `mesh_forces(stage_state(...))` plus the shaft, bearing, motor and load terms to
-    rounding (tests/test_dynamics.py checks 1e-12 for every friction model, wear,
+    rounding (tests/test_dynamics.py checks 1e-11 for every friction model, wear,
     breakage mode and a spur stage).
     """
     gb, L = model.gearbox, model.layout
