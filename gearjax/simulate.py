@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _validation as V
-from .dynamics import FORMS, N_DOF, N_STATE, build_model, initial_state, static_equilibrium
+from .dynamics import FORMS, N_DOF, N_STATE, build_model, generalized_forces_by_stage, initial_state, static_equilibrium
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 
 
@@ -214,7 +214,6 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     ts = settle + jnp.arange(n_out) / fs
     t1 = settle + n_out / fs
     vector_field = FORMS[form][0]
-    generalized_forces_by_stage = FORMS["by_stage"][1]
     term = diffrax.ODETerm(vector_field)
     controller = diffrax.PIDController(rtol=rtol, atol=atol, dtmax=1e-4) if adaptive else diffrax.ConstantStepSize()
     sol = diffrax.diffeqsolve(
@@ -238,7 +237,7 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     v = jnp.where(ok, v, 0.0)
     ys_safe = jnp.where(ok, ys, 0.0)
 
-    def acc_at(t, y):  # vmapped over the samples: the per-stage form is the faster and smaller one there
+    def acc_at(t, y):  # vmapped over the samples, where the per-stage form is the faster one
         return generalized_forces_by_stage(model, t, y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF])[6:] / model.mass[6:]
 
     acc = jax.vmap(acc_at)(ts, ys_safe)
