@@ -12,7 +12,8 @@ converged mesh harmonics, and the operation count of one vector-field evaluation
   gradient of the 2nd stage-1 harmonic with respect to (damping ratio, stiffness density,
   wear depth) over `--seconds` simulated (default 1 s after 0.3 s settling), against the
   forward run; diffrax's default `RecursiveCheckpointAdjoint` (binomial checkpointing
-  over the steps) keeps the memory bounded;
+  over the steps) keeps the memory bounded; and the same three derivatives in forward
+  mode (`jax.jacfwd` with `simulate(adjoint="forward")`, diffrax's `ForwardMode`);
 - harmonics: the shortest settling + analysis time whose 1x-3x harmonics are within 1 %
   of a long run, and its wall time after compile (the calibration inner loop);
 - ops: XLA's flop and transcendental count of one vector-field evaluation
@@ -74,20 +75,29 @@ def gradient_cost(gb, op, seconds, settle):
     def loss(theta):
         return gj.mesh_lines(gj.simulate(with_params(gb, theta), op, **kw)).harmonics[0, 1]
 
+    def loss_fwd_mode(theta):  # forward-mode sensitivities: diffrax.ForwardMode, per-stage form
+        return gj.mesh_lines(gj.simulate(with_params(gb, theta), op, adjoint="forward", **kw)).harmonics[0, 1]
+
     theta = jnp.array([0.05, 1.09, 1.36])
     fwd = jax.jit(loss)
     grad = jax.jit(jax.grad(loss))
+    jacf = jax.jit(jax.jacfwd(loss_fwd_mode))
     _, fwd_first = timed(fwd, theta)
     _, fwd_t = timed(fwd, theta)
     _, grad_first = timed(grad, theta)
     g, grad_t = timed(grad, theta)
+    _, jacf_first = timed(jacf, theta)
+    gf, jacf_t = timed(jacf, theta)
     mem = {}
-    for name, f in (("forward", fwd), ("gradient", grad)):
+    for name, f in (("forward", fwd), ("gradient", grad), ("jacfwd", jacf)):
         ma = f.lower(theta).compile().memory_analysis()
         mem[name] = None if ma is None else int(ma.temp_size_in_bytes + ma.output_size_in_bytes + ma.argument_size_in_bytes)
     return {"seconds": seconds, "settle": settle, "forward_s": fwd_t, "gradient_s": grad_t, "ratio": grad_t / fwd_t,
             "forward_compile_s": fwd_first - fwd_t, "gradient_compile_s": grad_first - grad_t,
-            "forward_bytes": mem["forward"], "gradient_bytes": mem["gradient"], "grad": np.asarray(g).tolist()}
+            "forward_bytes": mem["forward"], "gradient_bytes": mem["gradient"], "grad": np.asarray(g).tolist(),
+            "jacfwd_s": jacf_t, "jacfwd_ratio": jacf_t / fwd_t, "jacfwd_compile_s": jacf_first - jacf_t,
+            "jacfwd_bytes": mem["jacfwd"], "jacfwd_grad": np.asarray(gf).tolist(),
+            "max_rel_diff_jacfwd_vs_grad": float(np.max(np.abs(np.asarray(gf) / np.asarray(g) - 1)))}
 
 
 def harmonics_time(gb, op, tol=0.01):
@@ -169,6 +179,10 @@ def main(argv=None):
               f"{g['gradient_s']:.2f} s ({g['ratio']:.2f}x); compile forward {g['forward_compile_s']:.1f} s, "
               f"gradient {g['gradient_compile_s']:.1f} s; memory forward {g['forward_bytes'] / 1e6:.1f} MB, "
               f"gradient {g['gradient_bytes'] / 1e6:.1f} MB")
+        print(f"the same gradient in forward mode (jax.jacfwd, 3 parameters): {g['jacfwd_s']:.2f} s "
+              f"({g['jacfwd_ratio']:.2f}x the forward run), compile {g['jacfwd_compile_s']:.1f} s, memory "
+              f"{g['jacfwd_bytes'] / 1e6:.1f} MB; largest relative difference from jax.grad "
+              f"{g['max_rel_diff_jacfwd_vs_grad']:.1e}")
     if not a.quick:
         out["harmonics"] = h = harmonics_time(gb, op)
         if h["best"] is not None:

@@ -47,8 +47,10 @@ def main(argv=None):
     noise = np.exp(np.random.default_rng(1).normal(0.0, np.log(1.03), amp.size))
     p = Problem(gb, dataclasses.replace(t0, amplitude=amp * noise), names, settings)
     tc = time.perf_counter()
-    jax.block_until_ready(jax.jit(p.residuals)(p.theta0()))
-    jax.block_until_ready(jax.jit(jax.jacfwd(p.residuals))(p.theta0()))
+    # fit() uses the problem's compiled functions (`Problem.compiled`), so compiling them
+    # here keeps the compile time out of the fit's time
+    jax.block_until_ready(p.compiled.res(p.theta0()))
+    jax.block_until_ready(p.compiled.jac(p.theta0()))
     compile_s = time.perf_counter() - tc
     tf = time.perf_counter()
     res = fit(p, max_iter=2 if a.quick else 30, progress=False)

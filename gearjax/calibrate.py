@@ -271,6 +271,60 @@ class Problem:
         r = self.residuals(theta, adjoint)
         return 0.5 * jnp.sum(r**2)
 
+    @property
+    def compiled(self) -> "_Compiled":
+        """The jit-compiled residuals, Jacobian and optax steps of this problem
+        (`_Compiled`), built on first use and then shared by every `fit` (each start and
+        each stage) and `information` call on it, so a problem is compiled once."""
+        if getattr(self, "_compiled", None) is None:
+            self._compiled = _Compiled(self)
+        return self._compiled
+
+
+class _Compiled:
+    """The jitted functions of a `Problem`: `res_amp(theta)` (residuals, amplitudes),
+    `res(theta)`, `jac(theta)` (`jax.jacfwd` of the residuals) and, per optax method,
+    one optimiser step (`optax_step`)."""
+
+    def __init__(self, problem: Problem):
+        self.problem = problem
+        self.res_amp = jax.jit(problem.residuals_and_amplitudes)
+        self.jac = jax.jit(jax.jacfwd(problem.residuals))
+        self._steps = {}
+
+    def res(self, theta):
+        return self.res_amp(theta)[0]
+
+    def optax_step(self, method: str, learning_rate: float):
+        """`(init, step)` for "adam" or "lbfgs": `init(theta)` the optimiser state,
+        `step(theta, state, free, base)` ->
+        `(theta, state, loss at theta)`, one optax update of the loss (reverse mode) as one
+        compiled function (the L-BFGS line search inside it), over the coordinates where the
+        boolean mask `free` is set; the others stay at `base`."""
+        key = (method, float(learning_rate))
+        if key not in self._steps:
+            import optax
+
+            opt = optax.adam(optax.exponential_decay(learning_rate, 50, 0.5)) if method == "adam" else optax.lbfgs()
+
+            @jax.jit
+            def step(theta, state, free, base):
+                def loss(th):  # the held coordinates are constants (zero gradient)
+                    return self.problem.loss(jnp.where(free, th, base))
+
+                value, grad = jax.value_and_grad(loss)(theta)
+                if method == "lbfgs":
+                    updates, state = opt.update(grad, state, theta, value=value, grad=grad, value_fn=loss)
+                else:
+                    updates, state = opt.update(grad, state, theta)
+                return jnp.where(free, optax.apply_updates(theta, updates), base), state, value
+
+            def init(theta):  # strongly typed: optax.lbfgs's weak-typed scalars would make step compile twice
+                return jax.tree.map(lambda x: jnp.array(x, dtype=jnp.result_type(x)), opt.init(theta))
+
+            self._steps[key] = (init, step)
+        return self._steps[key]
+
 
 @dataclasses.dataclass
 class Result:
@@ -326,7 +380,7 @@ def information(problem: Problem, theta=None, J=None) -> Information:
     measuring to see which parameters a set of targets can determine (experimental design)."""
     theta = problem.theta0() if theta is None else jnp.asarray(theta, dtype=float)
     if J is None:
-        J = jax.jit(jax.jacfwd(problem.residuals))(theta)
+        J = problem.compiled.jac(theta)
     JtJ = np.asarray(J.T @ J)
     w, V = np.linalg.eigh(JtJ)
     cond = float(w.max() / max(w.min(), 1e-300))
@@ -378,40 +432,26 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
     base = problem.theta0() if theta0 is None else jnp.asarray(theta0, dtype=float)
     if base.shape != (len(problem.names),):
         raise ValueError(f"theta0 has shape {base.shape}; expected ({len(problem.names)},) for {problem.names}")
-    ra_fn = jax.jit(problem.residuals_and_amplitudes)
-
-    def res_fn(th):
-        return ra_fn(th)[0]
-
-    jac_fn = jax.jit(jax.jacfwd(problem.residuals))
+    fns = problem.compiled
     rng = np.random.default_rng(seed)
     runs = []
-    hold = [n for n in problem.names if n in tuple(hold_first)]
-    free = [n for n in problem.names if n not in hold]
-    sub = None
-    if hold and free:
-        sub = Problem(problem.gearbox, problem.targets, free, problem.settings,
-                      {n: v for n, v in problem.priors.items() if n in free}, problem.detect_ratio)
-        sub_res = jax.jit(sub.residuals)
-        sub_jac = jax.jit(jax.jacfwd(sub.residuals))
-        idx = [problem.names.index(n) for n in free]
+    every = list(range(len(problem.names)))
+    free = [i for i, n in enumerate(problem.names) if n not in tuple(hold_first)]
+    held = [n for n in problem.names if n in tuple(hold_first)]
     for k in range(starts):
         th0 = base if k == 0 else base + spread * jnp.asarray(rng.normal(size=base.shape))
         tag = f" {k + 1}/{starts}" if starts > 1 else ""
         pre_hist, pre_it = [], 0
-        if sub is not None:
-            bar = _bar(progress, max_iter, f"calibrate{tag}, {'+'.join(hold)} held")
-            # the sub-problem has the same base gearbox, so its coordinates are the full one's
-            th_s, _, _, pre_hist, pre_it = _fit_one(sub, th0[jnp.array(idx)], method, max_iter, tol, learning_rate,
-                                                    sub_res, sub_jac, bar)
-            th0 = th0.at[jnp.array(idx)].set(th_s)
+        if held and free:
+            bar = _bar(progress, max_iter, f"calibrate{tag}, {'+'.join(held)} held")
+            th0, _, _, pre_hist, pre_it = _fit_one(problem, th0, free, method, max_iter, tol, learning_rate, bar)
         bar = _bar(progress, max_iter, f"calibrate{tag}")
-        th, r, cost, hist, it = _fit_one(problem, th0, method, max_iter, tol, learning_rate, res_fn, jac_fn, bar)
+        th, r, cost, hist, it = _fit_one(problem, th0, every, method, max_iter, tol, learning_rate, bar)
         runs.append((th, r, cost, pre_hist + hist, pre_it + it))
     best = min(range(starts), key=lambda k: runs[k][2] if math.isfinite(runs[k][2]) else math.inf)
     theta, r, cost, history, iterations = runs[best]
-    info = information(problem, theta, jac_fn(theta))
-    amplitudes = np.asarray(ra_fn(theta)[1])
+    info = information(problem, theta, fns.jac(theta))
+    amplitudes = np.asarray(fns.res_amp(theta)[1])
     values = {n: float(v) for n, v in problem.physical(theta).items()}
     n_t = len(problem.targets)
     resid_db = np.asarray(r[:n_t]) * problem.targets.uncertainty_db
@@ -429,25 +469,34 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
                   amplitudes)
 
 
-def _fit_one(problem, theta, method, max_iter, tol, learning_rate, res_fn, jac_fn, bar):
-    """One optimisation from `theta`: `(theta, residuals, loss, history, iterations)`."""
+def _fit_one(problem, theta, free, method, max_iter, tol, learning_rate, bar):
+    """One optimisation of the coordinates `free` (indices) from `theta`, the others held:
+    `(theta, residuals, loss, history, iterations)`. The residuals and the loss leave out
+    the prior rows of held parameters (constants here), so a held stage is the fit of the
+    free parameters alone; the compiled functions are the full problem's."""
+    fns = problem.compiled
+    n_t = len(problem.targets)
+    held_priors = [k for k, n in enumerate(problem.priors) if problem.names.index(n) not in free]
+    rows = np.array([k for k in range(n_t + len(problem.priors)) if k - n_t not in held_priors])
+    cols = jnp.array(free)
     history = []
     if method == "lm":
         lam = 1e-2
-        r = res_fn(theta)
+        r = fns.res(theta)[rows]
         cost = float(0.5 * jnp.sum(r**2))
         it = 0
         for it in range(1, max_iter + 1):
-            J = jac_fn(theta)
+            J = fns.jac(theta)[rows][:, cols]
             g = J.T @ r
             A = J.T @ J
             improved = False
             for _ in range(8):
                 step = jnp.linalg.solve(A + lam * jnp.diag(jnp.diag(A) + 1e-12), -g)
-                r_new = res_fn(theta + step)
+                th_new = theta.at[cols].add(step)
+                r_new = fns.res(th_new)[rows]
                 c_new = float(0.5 * jnp.sum(r_new**2))
                 if math.isfinite(c_new) and c_new < cost:
-                    theta, r, lam, improved = theta + step, r_new, max(lam / 3, 1e-7), True
+                    theta, r, lam, improved = th_new, r_new, max(lam / 3, 1e-7), True
                     break
                 lam *= 4
             rel = (cost - c_new) / max(cost, 1e-300) if improved else 0.0
@@ -458,29 +507,26 @@ def _fit_one(problem, theta, method, max_iter, tol, learning_rate, res_fn, jac_f
                 break
         bar.close()
         return theta, r, cost, history, it
-    import optax
-
-    opt = optax.adam(optax.exponential_decay(learning_rate, 50, 0.5)) if method == "adam" else optax.lbfgs()
-    vg = jax.jit(jax.value_and_grad(problem.loss))
-    loss_fn = jax.jit(problem.loss)
-    state = opt.init(theta)
+    init, step = fns.optax_step(method, learning_rate)
+    mask = jnp.zeros(theta.shape, bool).at[cols].set(True)
+    p = problem.physical(theta)  # the held priors' constant part of the loss
+    const = sum(0.5 * float((p[n] - m) / sd) ** 2 for k, (n, (m, sd)) in enumerate(problem.priors.items())
+                if k in held_priors)
+    base = theta
+    state = init(theta)
     prev = None
     iterations = 0
     for it in range(1, max_iter + 1):
-        value, grad = vg(theta)
-        if method == "lbfgs":
-            updates, state = opt.update(grad, state, theta, value=value, grad=grad, value_fn=loss_fn)
-        else:
-            updates, state = opt.update(grad, state, theta)
-        theta = optax.apply_updates(theta, updates)
-        history.append(float(value))
-        bar(it, float(value))
+        theta, state, value = step(theta, state, mask, base)
+        value = float(value) - const
+        history.append(value)
+        bar(it, value)
         iterations = it
-        if prev is not None and abs(prev - float(value)) < tol * max(abs(prev), 1e-300):
+        if prev is not None and abs(prev - value) < tol * max(abs(prev), 1e-300):
             break
-        prev = float(value)
+        prev = value
     bar.close()
-    r = res_fn(theta)
+    r = fns.res(theta)[rows]
     return theta, r, float(0.5 * jnp.sum(r**2)), history, iterations
 
 

@@ -50,6 +50,8 @@ def test_batch_and_gradient_quick(tmp_path):
     assert [(r["batch"], r["form"]) for r in out["batch"]] == [(1, "fused"), (2, "fused"), (1, "by_stage"), (2, "by_stage")]
     assert out["ops"]["flops"] > 0 and out["ops"]["transcendentals"] > 0
     assert all(abs(g) > 0 for g in out["gradient"]["grad"])
+    # forward and reverse mode differentiate the same discrete computation
+    assert out["gradient"]["max_rel_diff_jacfwd_vs_grad"] < 1e-6
 
 
 @pytest.mark.slow

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gearjax.calibrate import PARAMETERS, Problem, expand, fit, information
+from gearjax.calibrate import PARAMETERS, Problem, _fit_one, _NoBar, expand, fit, information
 from gearjax.targets import targets_from_rows
 
 TRUTH = {"damping": 0.065, "stiffness_1": 1.06, "stiffness_2": 0.95, "wear_1": 0.03}
@@ -190,3 +190,46 @@ def test_cli_calibrate(tmp_path, capsys):
     f.write_text("speed_rpm,stage\n1485,1\n")
     with pytest.raises(SystemExit, match="CSV header lacks"):
         main(["calibrate", "--targets", str(f), "--fit", "damping"])
+
+
+def _log_linear_problem(gb, names, priors=None):
+    """A problem whose amplitudes are a cheap log-linear function of the mesh damping and the
+    stage-1 stiffness read from the gearbox (no simulation), with targets made at
+    damping 0.065, stiffness x 1.06."""
+    t0 = table(speeds=(1485.0,))
+    ka = np.linspace(0.5, 1.5, len(t0))
+    kb = np.linspace(-1.0, 2.0, len(t0)) ** 2 + 0.3
+
+    class LogLinear(Problem):
+        def amplitudes(self, theta, adjoint="forward"):
+            g = self.model(theta)
+            s = g.stages[0]
+            k_rel = s.stiffness_density / gb.stages[0].stiffness_density
+            return jnp.exp(ka * jnp.log(s.damping_ratio / 0.065) + kb * jnp.log(k_rel / 1.06)), jnp.asarray(False)
+
+    t = dataclasses.replace(t0, amplitude=np.exp(np.random.default_rng(2).normal(0.0, 0.02, len(t0))))
+    return LogLinear(gb, t, names, priors=priors)
+
+
+@pytest.mark.parametrize("method", ["lm", "adam", "lbfgs"])
+def test_held_stage_is_the_fit_of_the_free_parameters(thesis, method):
+    """`fit(hold_first=("damping",))` first fits the others with damping held at its start
+    value: that stage equals the fit of a problem of the others alone (same iterates and
+    losses; the held parameter's prior is a constant there and is left out), and damping is
+    unchanged by it. It runs on the full problem's compiled functions."""
+    gb, _ = thesis
+    priors = {"damping": (0.06, 0.01), "stiffness_1": (1.0, 0.2)}
+    full = _log_linear_problem(gb, "damping,stiffness_1", priors)
+    alone = _log_linear_problem(gb, "stiffness_1", {"stiffness_1": priors["stiffness_1"]})
+    kw = {"method": method, "max_iter": 6, "learning_rate": 0.05, "progress": False}
+    r_full = fit(full, **kw)
+    r_alone = fit(alone, **kw)
+    n = r_alone.iterations
+    assert n >= 2 and r_full.iterations > n
+    np.testing.assert_allclose(r_full.history[:n], r_alone.history, rtol=1e-9)
+    assert r_full.history[-1] <= r_full.history[n - 1]  # the joint stage goes on from the held one
+    # a start of the joint stage is the held stage's end: damping moves only there
+    th = full.theta0()
+    th_held = _fit_one(full, th, [1], method, 6, 1e-6, 0.05, _NoBar())[0]
+    assert float(th_held[0]) == float(th[0])
+    assert float(th_held[1]) == pytest.approx(float(alone.theta_of(r_alone.values)[0]), rel=1e-9)
