@@ -43,7 +43,8 @@ def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     """The acceptance case: 1x-3x harmonics and +-1 sidebands of both stages at two speeds,
     3 % noise, from the default gearbox. Measured: damping 0.0647 (truth 0.065), stiffness
     1.058 / 0.960 (1.06 / 0.95), wear 2.989 % (3 %), loss 1.80, 12 + 4 Levenberg-Marquardt
-    iterations (damping held first, `fit`'s `hold_first`), 141 s on the 2-core machine.
+    iterations (damping held first, `fit`'s `hold_first`), 126 s on the 2-core machine
+    (this file alone, empty compilation cache).
 
     For a uniformly worn gearbox the model's +-f_r lines are mostly Hann leakage of the
     harmonics (no tooth-to-tooth variation): 23 of the 24 sideband targets lie below twice the
