@@ -275,7 +275,9 @@ class Problem:
     def compiled(self) -> "_Compiled":
         """The jit-compiled residuals, Jacobian and optax steps of this problem
         (`_Compiled`), built on first use and then shared by every `fit` (each start and
-        each stage) and `information` call on it, so a problem is compiled once."""
+        each stage) and `information` call on it, so a problem is compiled once. The
+        compiled functions hold the problem's values as traced on first use: make a new
+        `Problem` rather than changing the attributes of one that has been fitted."""
         if getattr(self, "_compiled", None) is None:
             self._compiled = _Compiled(self)
         return self._compiled
