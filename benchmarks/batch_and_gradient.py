@@ -1,7 +1,12 @@
 """Batch scaling through vmap, compile times, gradient cost and memory, time to a set of
 converged mesh harmonics, and the operation count of one vector-field evaluation.
 
-    python benchmarks/batch_and_gradient.py [--quick] [--json OUT] [--skip-gradient]
+    python benchmarks/batch_and_gradient.py [--quick] [--json OUT] [--skip-batch] [--skip-gradient]
+    taskset -c 0 python benchmarks/batch_and_gradient.py --skip-batch --json OUT   # on one core
+
+The JSON records the CPU cores the process may run on (`os.sched_getaffinity`): XLA:CPU
+sizes its thread pool from them, and on the 2-core development machine its second thread
+slows the gradients (benchmarks/README.md, "Threads").
 
 - batch: us per trajectory-step for vmap batches of 1, 8, 32, 128, fused and per-stage
   equations of motion (`simulate(form=...)`; wear ratios spread
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -75,7 +81,7 @@ def gradient_cost(gb, op, seconds, settle):
     def loss(theta):
         return gj.mesh_lines(gj.simulate(with_params(gb, theta), op, **kw)).harmonics[0, 1]
 
-    def loss_fwd_mode(theta):  # forward-mode sensitivities: diffrax.ForwardMode, per-stage form
+    def loss_fwd_mode(theta):  # forward-mode sensitivities: diffrax.ForwardMode, fused form ("auto")
         return gj.mesh_lines(gj.simulate(with_params(gb, theta), op, adjoint="forward", **kw)).harmonics[0, 1]
 
     theta = jnp.array([0.05, 1.09, 1.36])
@@ -154,18 +160,21 @@ def op_count(gb, op):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smoke mode for CI: tiny sizes, no timing claims")
+    ap.add_argument("--skip-batch", action="store_true", help="leave out the vmap batch scaling")
     ap.add_argument("--skip-gradient", action="store_true")
     ap.add_argument("--seconds", type=float, default=1.0)
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     gb, op = gj.load_gearbox()
     out = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
-           "devices": [str(d) for d in jax.devices()]}
+           "devices": [str(d) for d in jax.devices()], "cpu_cores": sorted(os.sched_getaffinity(0))}
+    print(f"running on CPU cores {out['cpu_cores']}")
     sizes, steps = ((1, 2), 20) if a.quick else ((1, 8, 32, 128), 2000)
-    out["batch"] = batch_scaling(gb, op, sizes, steps, "fused") + batch_scaling(gb, op, sizes, steps, "by_stage")
-    print(f"{'batch':>6s} {'form':>9s} {'us per trajectory-step':>24s} {'first call (s)':>15s}")
-    for r in out["batch"]:
-        print(f"{r['batch']:6d} {r['form']:>9s} {r['us_per_trajectory_step']:24.2f} {r['first_call_s']:15.1f}")
+    if not a.skip_batch:
+        out["batch"] = batch_scaling(gb, op, sizes, steps, "fused") + batch_scaling(gb, op, sizes, steps, "by_stage")
+        print(f"{'batch':>6s} {'form':>9s} {'us per trajectory-step':>24s} {'first call (s)':>15s}")
+        for r in out["batch"]:
+            print(f"{r['batch']:6d} {r['form']:>9s} {r['us_per_trajectory_step']:24.2f} {r['first_call_s']:15.1f}")
     out["ops"] = op_count(gb, op)
     o = out["ops"]
     print(f"vector field: {o['flops']:.0f} flops + {o['transcendentals']:.0f} transcendentals per evaluation; "

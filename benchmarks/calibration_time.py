@@ -3,6 +3,7 @@ fitted by Levenberg-Marquardt (`gearjax.calibrate.fit`) to 1x-3x harmonics of bo
 at 1485 and 3590 rpm made by the model (3 % noise), from the default start.
 
     python benchmarks/calibration_time.py [--quick] [--json OUT]
+    taskset -c 0 python benchmarks/calibration_time.py --json OUT   # on one core (faster here)
 
 Reports compile time (first residual and Jacobian call), iterations, seconds per
 iteration (one Jacobian by `jax.jacfwd` plus the trial residuals) and the total.
@@ -55,7 +56,8 @@ def main(argv=None):
     tf = time.perf_counter()
     res = fit(p, max_iter=2 if a.quick else 30, progress=False)
     total = time.perf_counter() - tf
-    out = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "jax": jax.__version__,
+    out = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+           "cpu_cores": sorted(os.sched_getaffinity(0)), "jax": jax.__version__,
            "settings": dataclasses.asdict(settings), "targets": len(t0), "parameters": list(names),
            "truth": TRUTH, "values": res.values, "std_errors": res.std_errors, "loss": res.loss,
            "iterations": res.iterations, "first_call_s": compile_s, "fit_s": total,

@@ -56,10 +56,6 @@ _YP, _YG = slice(_XP.start + 1, _XP.stop + 1, 6), slice(_XG.start + 1, _XG.stop 
 _ZP, _ZG = slice(_XP.start + 2, _XP.stop + 2, 6), slice(_XG.start + 2, _XG.stop + 2, 6)
 
 
-def _index(sl: slice, j: int) -> int:
-    return range(sl.start, sl.stop, sl.step)[j]
-
-
 class Layout(NamedTuple):
     """Constant arrays of the fused vector field, built once per simulation (SI).
 
@@ -96,7 +92,6 @@ class Layout(NamedTuple):
     k_bearing: jnp.ndarray  # (12,) bearing stiffness (N/m)
     c_bearing: jnp.ndarray  # (12,) bearing damping (N s/m)
     f_const: jnp.ndarray  # (18,) motor feed-forward and load torques (N m)
-    load_map: jnp.ndarray  # (18, 8) generalised forces of [F (2), F_f (2), T_fp (2), T_fg (2)]
 
 
 def _pair_stage(gearbox):
@@ -114,8 +109,12 @@ def build_layout(gearbox, geoms, omega, l_mean, c_mesh, e_eff, feedforward, load
     def stages(f):
         return jnp.stack([jnp.asarray(f(j), dtype=float) for j in range(2)])
 
+    def expand(x):  # (2, ...) stage values -> (P, ...); a concatenation of broadcasts, not
+        # an index gather, so that under vmap the batch axis stays the leading one
+        return jnp.concatenate([jnp.broadcast_to(x[j], (s.n_pairs,) + x.shape[1:]) for j, s in enumerate(st)])
+
     def pairs(f):
-        return stages(f)[stage]
+        return expand(stages(f))
 
     a_lo, a_hi = [], []
     for s, g in zip(st, geoms):
@@ -125,14 +124,6 @@ def build_layout(gearbox, geoms, omega, l_mean, c_mesh, e_eff, feedforward, load
         a_hi.append(jnp.stack([split, a2]))
     tan_axial = stages(lambda j: st[j].hand * jnp.tan(geoms[j].beta_b))
     r_bp, r_bg = stages(lambda j: geoms[j].r_bp), stages(lambda j: geoms[j].r_bg)
-    A = jnp.zeros((N_DOF, 8))
-    for j in range(2):
-        ip, ig = _index(_IP, j), _index(_IG, j)
-        A = A.at[ip, j].set(-r_bp[j]).at[ig, j].set(r_bg[j])
-        A = A.at[_index(_YP, j), j].set(-1.0).at[_index(_YG, j), j].set(1.0)
-        A = A.at[_index(_ZP, j), j].set(-tan_axial[j]).at[_index(_ZG, j), j].set(tan_axial[j])
-        A = A.at[_index(_XP, j), 2 + j].set(1.0).at[_index(_XG, j), 2 + j].set(-1.0)
-        A = A.at[ip, 4 + j].set(-1.0).at[ig, 6 + j].set(1.0)
     spur = np.array([s.spur for s in st])[stage]
     return Layout(
         r_bp=r_bp, r_bg=r_bg, tan_axial=tan_axial,
@@ -143,15 +134,14 @@ def build_layout(gearbox, geoms, omega, l_mean, c_mesh, e_eff, feedforward, load
         period=pairs(lambda j: geoms[j].p_bt * st[j].n_pairs), B=pairs(lambda j: geoms[j].B),
         sin_bb=jnp.where(spur, 1.0, pairs(lambda j: jnp.sin(geoms[j].beta_b))), face=pairs(lambda j: st[j].b),
         L_AC=pairs(lambda j: geoms[j].L_AC), L_CB=pairs(lambda j: geoms[j].L_AB - geoms[j].L_AC),
-        cos_bb=pairs(lambda j: jnp.cos(geoms[j].beta_b)), e_eff=jnp.stack(e_eff)[stage],
+        cos_bb=pairs(lambda j: jnp.cos(geoms[j].beta_b)), e_eff=expand(jnp.stack(e_eff)),
         roughness=pairs(lambda j: effective_roughness(st[j], geoms[j])),
-        a_lo=jnp.stack(a_lo)[stage], a_hi=jnp.stack(a_hi)[stage],
+        a_lo=expand(jnp.stack(a_lo)), a_hi=expand(jnp.stack(a_hi)),
         k_shaft=jnp.stack([jnp.asarray(sh.stiffness, dtype=float) for sh in gearbox.shafts]),
         c_shaft=jnp.stack([jnp.asarray(sh.damping, dtype=float) for sh in gearbox.shafts]),
         k_bearing=jnp.concatenate([br.stiffness for br in gearbox.bearings]),
         c_bearing=jnp.concatenate([br.damping for br in gearbox.bearings]),
         f_const=jnp.zeros(N_DOF).at[0].set(feedforward).at[5].set(-load_torque),
-        load_map=A,
     )
 
 
@@ -275,10 +265,14 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
         return generalized_forces_by_stage(model, t, q, v, e_int, friction)
     n1, P, stage = _pair_stage(gb)
     is0 = stage == 0
-    ind = np.eye(2)[:, stage]  # (2, P) stage indicator
 
     def per_pair(x):  # (2,) stage values -> (P,)
         return jnp.where(is0, x[0], x[1])
+
+    def stage_sums(x):  # (P,) pair values -> (2,) per-stage sums, by slices: a product with a
+        # stage indicator is rewritten to a dot product under vmap and in forward mode, which
+        # XLA:CPU hands to a library call (4.6 against 2.3 s for a jacfwd; benchmarks/README.md)
+        return jnp.stack([jnp.sum(x[:n1]), jnp.sum(x[n1:])])
 
     def deflection(x):
         return L.r_bp * x[_IP] - L.r_bg * x[_IG] + x[_YP] - x[_YG] + L.tan_axial * (x[_ZP] - x[_ZG])
@@ -301,7 +295,7 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
         a, b = segments(True), segments(False)
         segs = a._replace(length=jnp.where(spur[:, None], a.length, b.length),
                           u=jnp.where(spur[:, None, None], a.u, b.u))
-    l_sum = jnp.sum(ind[:, :, None] * segs.length[None], axis=(1, 2))  # (2,)
+    l_sum = stage_sums(jnp.sum(segs.length, axis=1))  # (2,)
     K = gb.mesh_stiffness.stiffness(L.k_l, l_sum, L.l_mean)
     F = K * defl + L.c_mesh * defl_dot
     # friction_loads of both stages at once (see there for the formulas)
@@ -313,14 +307,26 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
                         wp, wg, w_pair, L.e_eff[:, None, None])
     mu = friction.coefficient(kin, model.eta0, L.roughness[:, None, None])
     qm = (w_pair * segs.length[:, :, None] * segs.weight) * mu * jnp.tanh(kin.v_s / friction.v_eps)
-    arms = jnp.stack([jnp.ones_like(kin.rho_p), kin.rho_p, kin.rho_g])  # F_f, T_fp, T_fg
-    red = jnp.sum(arms[:, None] * qm[None, None] * ind[None, :, :, None, None], axis=(2, 3, 4))  # (3, 2)
-    loads = jnp.concatenate([F, red.reshape(-1)])
+    ff = stage_sums(jnp.sum(qm, axis=(1, 2)))  # F_f (2,)
+    tp = stage_sums(jnp.sum(qm * kin.rho_p, axis=(1, 2)))  # T_fp
+    tg = stage_sums(jnp.sum(qm * kin.rho_g, axis=(1, 2)))  # T_fg
+    return _assemble(model, q, v, e_int, F, ff, tp, tg)
+
+
+def _assemble(model: Model, q, v, e_int, F, ff, tp, tg):
+    """Generalised forces (18,) from the two stages' mesh force F, friction force ff and
+    friction torques tp, tg (each (2,)), plus the shafts, bearings, motor and load: the sum
+    of `mesh_forces` over the stages and the linear terms of `generalized_forces_by_stage`,
+    written as one concatenation (one XLA kernel; a scatter per term costs a kernel each)."""
+    L = model.layout
     torque = L.k_shaft * (q[0:6:2] - q[1:6:2]) + L.c_shaft * (v[0:6:2] - v[1:6:2])  # m-p1, g1-p2, g2-L
-    linear = jnp.concatenate([jnp.stack([-torque, torque], axis=1).reshape(6),
-                              -L.k_bearing * q[6:] - L.c_bearing * v[6:]])
-    motor = jnp.zeros(N_DOF).at[0].set(1.0) * (model.k_i * e_int - model.k_p * v[0])  # PI on the speed error -v[0]
-    return linear + L.f_const + motor + jnp.sum(L.load_map * loads, axis=1)
+    motor = model.k_i * e_int - model.k_p * v[0]  # PI on the speed error -v[0]
+    mesh = jnp.stack([-(L.r_bp * F + tp), L.r_bg * F + tg], axis=1).reshape(4)  # p1, g1, p2, g2
+    rot = (jnp.stack([-torque, torque], axis=1).reshape(6) + L.f_const[:6]
+           + jnp.concatenate([motor[None], mesh, jnp.zeros(1)]))
+    pinion = jnp.stack([ff, -F, -L.tan_axial * F], axis=1)  # (2, 3): x, y, z forces on p1, p2
+    trans = jnp.stack([pinion, -pinion], axis=1).reshape(12) - L.k_bearing * q[6:] - L.c_bearing * v[6:]
+    return jnp.concatenate([rot, trans])
 
 
 def generalized_forces_by_stage(model: Model, t, q, v, e_int, friction=None):
@@ -349,15 +355,16 @@ def generalized_forces_by_stage(model: Model, t, q, v, e_int, friction=None):
 
 def vector_field(t, y, model: Model):
     """`dy/dt` of the 37-value state (diffrax signature `(t, y, args)`), with the fused
-    `generalized_forces`: the faster form for one trajectory in reverse mode."""
+    `generalized_forces`: the faster form for one trajectory, forward, in reverse mode
+    (`jax.grad`) and in forward mode (`jax.jacfwd`) on XLA:CPU (benchmarks/README.md)."""
     q, v, e_int = y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF]
     acc = generalized_forces(model, t, q, v, e_int) / model.mass
     return jnp.concatenate([v, acc, (-v[0])[None]])
 
 
 def vector_field_by_stage(t, y, model: Model):
-    """`vector_field` with `generalized_forces_by_stage`: the faster form under `vmap` and
-    in forward mode (`jax.jvp`, `jax.jacfwd`) on XLA:CPU (benchmarks/README.md)."""
+    """`vector_field` with `generalized_forces_by_stage`: the faster form under `vmap` on
+    XLA:CPU with its default thread pool (benchmarks/README.md)."""
     q, v, e_int = y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF]
     acc = generalized_forces_by_stage(model, t, q, v, e_int) / model.mass
     return jnp.concatenate([v, acc, (-v[0])[None]])

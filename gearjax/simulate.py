@@ -124,12 +124,12 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     Jacobian).
     `form` of the equations of motion, the same numbers to 1e-11 either way:
     "fused" evaluates both stages' contact points as one array (`generalized_forces`;
-    for one trajectory 1.8x faster forward and 1.4x faster under `jax.grad`), "by_stage"
-    stage by stage (`generalized_forces_by_stage`; 1.8x faster under `jax.vmap` at batch
-    16 and 1.5x faster for `jax.jacfwd` of 3 parameters; 0.05 s + 0.1 s runs, the 2-core
-    development machine). "auto" (default) takes
-    "by_stage" with `adjoint="forward"` and "fused" otherwise; pass `form="by_stage"` when
-    you `vmap` `simulate` yourself (`gj.sweep` and the calibration do).
+    for one trajectory 1.8x faster forward, 1.4x faster under `jax.grad` and 1.1x faster
+    under `jax.jacfwd` of 3 parameters), "by_stage" stage by stage
+    (`generalized_forces_by_stage`; 1.8x faster under `jax.vmap` at batch 32). Measured
+    on the 2-core development machine, benchmarks/README.md. "auto" (default) is "fused";
+    pass `form="by_stage"` when you `vmap` `simulate` yourself (`gj.sweep` and the
+    calibration do).
 
     **Arguments:** `gearbox`, `op`; keyword-only: `duration`, `settle` (s); `dt` step
     (s; the initial step when `adaptive`); `solver` one of `rk4` (default), `tsit5`,
@@ -159,7 +159,7 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     if form not in ("auto", *FORMS):
         raise ValueError(f"form = {form!r} is not known: 'auto', 'fused' or 'by_stage'")
     if form == "auto":
-        form = "by_stage" if adjoint == "forward" else "fused"
+        form = "fused"
     if init not in ("loaded", "static"):
         raise ValueError(f"init = {init!r} is not known: 'loaded' (mean friction loads included) or 'static'")
     n_out = int(round(duration * fs))
