@@ -55,9 +55,11 @@ def main(argv=None):
         t0 = time.perf_counter()
         jax.block_until_ready(run(g, op))
         compile_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        jax.block_until_ready(run(g, op))
-        el = time.perf_counter() - t0
+        el = float("inf")
+        for _ in range(1 if a.quick else 5):  # best of 5: the machine is shared
+            t0 = time.perf_counter()
+            jax.block_until_ready(run(g, op))
+            el = min(el, time.perf_counter() - t0)
         rows.append({"friction": name, "us_per_rk4_step": el / n * 1e6, "first_call_s": compile_s, "steps": n})
     base = rows[-1]["us_per_rk4_step"]
     print(f"{'friction':10s} {'us/step':>10s} {'x no-friction':>14s} {'first call (s)':>15s}")

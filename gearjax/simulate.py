@@ -124,9 +124,9 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     Jacobian).
     `form` of the equations of motion, the same numbers to 1e-11 either way:
     "fused" evaluates both stages' contact points as one array (`generalized_forces`;
-    for one trajectory 1.8x faster forward, 1.4x faster under `jax.grad` and 1.1x faster
-    under `jax.jacfwd` of 3 parameters), "by_stage" stage by stage
-    (`generalized_forces_by_stage`; 1.8x faster under `jax.vmap` at batch 32). Measured
+    for one trajectory 1.8x faster forward, 1.4x faster under `jax.grad` and 1.03-1.08x
+    faster under `jax.jacfwd` of 3 parameters), "by_stage" stage by stage
+    (`generalized_forces_by_stage`; 1.7-1.8x faster under `jax.vmap` at batch 32). Measured
     on the 2-core development machine, benchmarks/README.md. "auto" (default) is "fused";
     pass `form="by_stage"` when you `vmap` `simulate` yourself (`gj.sweep` and the
     calibration do).
