@@ -46,6 +46,7 @@ from .modal import modes as modes  # noqa: E402
 from .recording import Recording as Recording  # noqa: E402
 from .recording import RecordingError as RecordingError  # noqa: E402
 from .recording import load_recording as load_recording  # noqa: E402
+from .runtime import use_cpu_cores as use_cpu_cores  # noqa: E402
 from .simulate import Response as Response  # noqa: E402
 from .simulate import SimulationError as SimulationError  # noqa: E402
 from .simulate import simulate as simulate  # noqa: E402

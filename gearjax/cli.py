@@ -536,6 +536,9 @@ def main(argv=None):
     p.add_argument("--json", metavar="OUT", help="write the result as JSON to OUT")
     p.add_argument("--plot", metavar="OUT.png", help="plot measured against fitted amplitudes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--cores", type=int, help="run on this many CPU cores (default: all the process may use). On "
+                   "the 2-core development machine one core made a fit's iterations 1.23x faster and its "
+                   "compilation 1.4x slower (gearjax.runtime)")
     p.set_defaults(func=cmd_calibrate)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
                        description="Mesh lines of one channel of a recording (text/csv, .zip, .npy, .npz, .mat; "
@@ -561,6 +564,13 @@ def main(argv=None):
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_spectrum)
     args = parser.parse_args(argv)
+    if getattr(args, "cores", None) is not None:
+        from .runtime import use_cpu_cores
+
+        try:
+            use_cpu_cores(args.cores)
+        except (ValueError, RuntimeError) as e:
+            parser.error(f"--cores: {e}")
     args.func(args)
 
 

@@ -233,7 +233,7 @@ class Gearbox(eqx.Module):
     oil: Oil
     friction: AbstractFrictionModel = XuKahramanEHL()
     mesh_stiffness: AbstractMeshStiffness = ContactLineStiffness()
-    sensor: Sensor = Sensor()
+    sensor: Sensor = eqx.field(default_factory=Sensor)  # a factory: no JAX array is made at import
 
     def __check_init__(self):
         if len(self.stages) != 2 or len(self.bearings) != 4 or len(self.shafts) != 3:

@@ -1,0 +1,57 @@
+"""How many CPU cores XLA:CPU runs this process on.
+
+XLA:CPU sizes its thread pool from the cores the process may run on (its CPU affinity)
+when JAX's CPU runtime starts, at the first JAX computation. With two or more threads it
+runs independent kernels at once. On the 2-core development machine that makes vmapped
+batches faster (the per-stage form at batch 32: 6.65-7.05 against 8.1 us per
+trajectory-step on one core) but gradients and fits slower: `jax.jacfwd` of 3 parameters
+over 1.3 simulated seconds took 19.6 s on two cores and 15.9 s on one, and the
+3-parameter calibration fit 65.5 s against 53.4 s (benchmarks/README.md, "Threads"; the
+compilation is 1.4x slower on one core). The CPU affinity is the way JAX's maintainers
+give to limit its threads (jax-ml/jax#1539): `taskset -c 0 python ...` from the shell, or
+`use_cpu_cores` below from Python, before any JAX computation.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["use_cpu_cores"]
+
+
+def _runtime_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+    except ImportError:  # pragma: no cover - JAX moved its internals; the check is advisory
+        return False
+    started = getattr(xla_bridge, "backends_are_initialized", None)
+    return bool(started()) if started is not None else False
+
+
+def use_cpu_cores(cores: int) -> list[int]:
+    """Restrict this process, and with it XLA:CPU's thread pool, to `cores` CPU cores.
+
+    Call it once, right after `import gearjax` and before any JAX computation (importing
+    gearjax starts none): XLA sizes its thread pool when the CPU runtime starts. It sets
+    the process's CPU affinity (Linux `sched_setaffinity`) to the first `cores` of the
+    cores it may use now, so it also limits NumPy and everything else in the process.
+
+    **Arguments:** `cores`: an integer from 1 to the number of cores the process may use.
+    **Returns:** the core numbers chosen. **Raises:** `ValueError` for a bad `cores`;
+    `RuntimeError` when JAX's runtime has already started (then start Python under
+    `taskset -c 0` instead); `NotImplementedError` where the OS has no CPU affinity call.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        raise NotImplementedError("use_cpu_cores needs os.sched_setaffinity (Linux); on this system start the "
+                                  "process with the OS's own tool for CPU affinity instead")
+    avail = sorted(os.sched_getaffinity(0))
+    if isinstance(cores, bool) or not isinstance(cores, int) or not 1 <= cores <= len(avail):
+        raise ValueError(f"cores = {cores!r}: needs an integer from 1 to {len(avail)}, the number of CPU cores this "
+                         f"process may use ({avail})")
+    if _runtime_started():
+        raise RuntimeError(f"use_cpu_cores({cores}) must come before the first JAX computation of the process: JAX's "
+                           f"CPU runtime has already started with its thread pool sized for {len(avail)} cores. Call it "
+                           f"right after `import gearjax`, or start Python under `taskset -c 0` (one core)")
+    chosen = avail[:cores]
+    os.sched_setaffinity(0, chosen)
+    return chosen
