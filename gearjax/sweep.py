@@ -49,6 +49,7 @@ import json
 import math
 import os
 import shutil
+import uuid
 import warnings
 from pathlib import Path
 
@@ -392,10 +393,14 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
         if client is not None:
             from distributed import as_completed
 
-            gb_f, op_f = client.scatter([gearbox, op], broadcast=True)
+            # Keys unique to this call: with content-hashed keys a second sweep of the same
+            # gearbox on one client reused the first one's scattered data while the
+            # scheduler was releasing it ("lost dependencies"; 4 of 6 repeated sweeps failed)
+            gb_f, op_f = client.scatter([gearbox, op], broadcast=True, hash=False)
             rkey = _runner_key(gearbox, op, p.names, settings, chunk)
+            call = uuid.uuid4().hex[:8]
             futs = {client.submit(_remote_chunk, rkey, gb_f, op_f, p.names, settings, chunk_values(k),
-                                  key=f"gearjax-sweep-{key}-{k}", pure=False): k for k in todo}
+                                  key=f"gearjax-sweep-{key}-{call}-{k}", pure=False): k for k in todo}
             for fut in as_completed(futs):
                 done(futs[fut], fut.result())
                 bar.update(1)

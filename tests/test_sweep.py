@@ -96,6 +96,11 @@ def test_dask_local_cluster_equals_local(thesis, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             distributed.Client(cl) as client:
         remote = sweep(gb, op, grid=grid, settings=S, chunk=1, client=client, out=tmp_path / "d.nc", progress=False)
+        # the same sweep again on the same client: with content-hashed scatter keys the
+        # repeats lost their scattered gearbox ("lost dependencies") in 4 of 6 tries
+        for _ in range(4):
+            again = sweep(gb, op, grid=grid, settings=S, chunk=1, client=client, progress=False)
+            xr.testing.assert_allclose(again, remote, rtol=0, atol=0)
     xr.testing.assert_allclose(remote, local, rtol=1e-12, atol=0)
     assert xr.load_dataset(tmp_path / "d.nc").identical(remote)
 
