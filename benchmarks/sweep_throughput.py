@@ -1,6 +1,6 @@
 """Sweep throughput: simulations per second for an N-point wear sweep (default 64) through
 `gearjax.sweep` (vmapped chunks), against N sequential single runs in the same process,
-and through a 2-worker Dask `LocalCluster`.
+and through a 2-worker Dask `LocalCluster`, with and without `pin_workers` (one core per worker).
 
     python benchmarks/sweep_throughput.py [--points 64] [--chunk 16] [--duration 0.1]
                                           [--settle 0.05] [--quick] [--json OUT]
@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 import gearjax as gj
-from gearjax.sweep import Runner, Settings, memory_per_point, sweep, warm_up
+from gearjax.sweep import Runner, Settings, memory_per_point, pin_workers, sweep, warm_up
 
 
 def main(argv=None):
@@ -78,6 +78,19 @@ def main(argv=None):
         rows.append({"path": f"Dask LocalCluster, 2 workers x 1 thread, chunks of {a.chunk}", "seconds": t_dask,
                      "sims_per_s": a.points / t_dask,
                      "max_rel_diff_vs_local": float(np.max(np.abs(dd.harmonic_amplitude.values
+                                                                 - ds.harmonic_amplitude.values)
+                                                          / np.abs(ds.harmonic_amplitude.values)))})
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+                Client(cl) as client:
+            client.wait_for_workers(2)
+            pinned = pin_workers(client)  # one core each, before their first JAX computation
+            warm_up(client, gb, op, ("wear_ratio",), s, a.chunk)
+            t0 = time.perf_counter()
+            dp = sweep(gb, op, grid=grid, settings=s, chunk=a.chunk, client=client, progress=False)
+            t_pin = time.perf_counter() - t0
+        rows.append({"path": "the same, each worker pinned to one core (pin_workers)", "seconds": t_pin,
+                     "sims_per_s": a.points / t_pin, "worker_cores": sorted(pinned.values()),
+                     "max_rel_diff_vs_local": float(np.max(np.abs(dp.harmonic_amplitude.values
                                                                  - ds.harmonic_amplitude.values)
                                                           / np.abs(ds.harmonic_amplitude.values)))})
     print(f"{a.points}-point wear sweep, {s.settle} s + {s.duration} s per point at dt = {s.dt:g} s, EHL friction")

@@ -66,6 +66,7 @@ from .stiffness import MeanStiffness as MeanStiffness  # noqa: E402
 from .stiffness import iso6336_stiffness as iso6336_stiffness  # noqa: E402
 from .stiffness import potential_energy_stiffness_density as potential_energy_stiffness_density  # noqa: E402
 from .sweep import SweepError as SweepError  # noqa: E402
+from .sweep import pin_workers as pin_workers  # noqa: E402
 from .sweep import sweep as sweep  # noqa: E402  (the function; the module is gearjax.sweep in sys.modules)
 from .synchronous import order_lines as order_lines  # noqa: E402
 from .synchronous import order_spectrum as order_spectrum  # noqa: E402

@@ -53,5 +53,26 @@ def use_cpu_cores(cores: int) -> list[int]:
                            f"CPU runtime has already started with its thread pool sized for {len(avail)} cores. Call it "
                            f"right after `import gearjax`, or start Python under `taskset -c 0` (one core)")
     chosen = avail[:cores]
-    os.sched_setaffinity(0, chosen)
+    _pin_process(chosen)
     return chosen
+
+
+def _pin_process(cores) -> None:
+    """Set the CPU affinity of every thread of this process (Linux affinity is per thread;
+    threads started later inherit it from their creator)."""
+    task = "/proc/self/task"
+    tids = [int(t) for t in os.listdir(task)] if os.path.isdir(task) else [0]
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, cores)
+        except ProcessLookupError:  # the thread has ended meanwhile
+            pass
+
+
+def _pin_worker(core: int):
+    """In a Dask worker (`gj.pin_workers`): pin this process to `core` unless its
+    JAX runtime has started. Returns (started, the cores it may use now)."""
+    started = _runtime_started()
+    if not started:
+        _pin_process([core])
+    return started, sorted(os.sched_getaffinity(0))

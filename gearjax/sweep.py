@@ -37,7 +37,9 @@ chunks of 16 peaks at 1.0 GiB resident for the whole process, JAX runtime includ
 Scale-out: `client=` a `dask.distributed.Client` (a `LocalCluster`, an existing scheduler,
 or `dask_jobqueue` on an HPC batch system) sends chunks to the workers, each running the
 same vmapped function (compiled once per worker); chunks are written as they come back.
-On one machine with several JAX devices, chunks are spread over the devices.
+Start the workers with one thread each and call `pin_workers(client)` before the first
+sweep, so that each worker's XLA runs on its own core. On one machine with several JAX
+devices, chunks are spread over the devices.
 """
 
 from __future__ import annotations
@@ -319,6 +321,44 @@ def warm_up(client, gearbox, op, names, settings: Settings = Settings(), chunk: 
         return True
 
     return client.run(job)
+
+
+def pin_workers(client) -> dict:
+    """Give each Dask worker of `client` its own CPU core, before the workers' first JAX
+    computation (before `warm_up` or `sweep`).
+
+    XLA:CPU sizes each worker's thread pool from the cores the worker process may use, so
+    without this every single-threaded worker still runs XLA on all the cores of its host,
+    and the workers compete. On the 2-core development machine pinning the two workers of
+    a `LocalCluster(n_workers=2, threads_per_worker=1)` made a 64-point wear sweep 1.43x
+    faster (11.8 against 16.8 s, benchmarks/sweep_throughput.py). Worker i of a host (in address order) gets
+    that host's core i, round robin when there are more workers than cores.
+
+    **Returns:** {worker address: [core]}. **Raises:** `RuntimeError` naming the workers
+    whose JAX runtime has already started (restart them, e.g. `client.restart()`, then
+    call this first).
+    """
+    from .runtime import _pin_worker
+
+    workers = client.scheduler_info().get("workers", {})
+    if not workers:
+        raise SweepError("pin_workers: the client has no workers yet (wait for them, e.g. client.wait_for_workers(n))")
+    avail = client.run(lambda: sorted(os.sched_getaffinity(0)))
+    by_host: dict = {}
+    for addr in sorted(workers):
+        by_host.setdefault(workers[addr].get("host", addr), []).append(addr)
+    out, late = {}, []
+    for addrs in by_host.values():
+        for i, addr in enumerate(addrs):
+            started, now = client.run(_pin_worker, avail[addr][i % len(avail[addr])], workers=[addr])[addr]
+            if started:
+                late.append(addr)
+            out[addr] = now
+    if late:
+        raise RuntimeError(f"pin_workers: the JAX runtime of worker(s) {late} has already started, so their thread "
+                           "pools keep their size; restart them (client.restart()) and call pin_workers before "
+                           "warm_up or sweep")
+    return out
 
 
 def _atomic_savez(path: Path, **arrays):

@@ -57,9 +57,11 @@ def test_batch_and_gradient_quick(tmp_path):
 @pytest.mark.slow
 def test_sweep_throughput_quick(tmp_path):
     out = load("sweep_throughput").main(["--quick", "--json", str(tmp_path / "s.json")])
-    assert len(out["rows"]) == 3 and all(r["sims_per_s"] > 0 for r in out["rows"])
+    assert len(out["rows"]) == 4 and all(r["sims_per_s"] > 0 for r in out["rows"])
     assert out["rows"][1]["max_rel_diff_vs_sequential"] < 1e-9
     assert out["rows"][2]["max_rel_diff_vs_local"] < 1e-12
+    assert out["rows"][3]["max_rel_diff_vs_local"] < 1e-12  # pinned workers
+    assert all(len(c) == 1 for c in out["rows"][3]["worker_cores"])
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax.sweep import Runner, Settings, SweepError, parse_range, sweep
+from gearjax.sweep import Runner, Settings, SweepError, parse_range, pin_workers, sweep
 
 xr = pytest.importorskip("xarray")
 S = Settings(duration=0.02, settle=0.01)  # short runs: the sweep machinery, not the physics, is under test
@@ -95,12 +95,19 @@ def test_dask_local_cluster_equals_local(thesis, tmp_path):
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".jax_cache"))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             distributed.Client(cl) as client:
+        client.wait_for_workers(2)
+        pinned = pin_workers(client)  # before the workers' first JAX computation
+        cores = sorted(os.sched_getaffinity(0))
+        assert all(len(c) == 1 for c in pinned.values())
+        assert sorted(c[0] for c in pinned.values()) == (cores[:2] if len(cores) >= 2 else cores * 2)
         remote = sweep(gb, op, grid=grid, settings=S, chunk=1, client=client, out=tmp_path / "d.nc", progress=False)
         # the same sweep again on the same client: with content-hashed scatter keys the
         # repeats lost their scattered gearbox ("lost dependencies") in 4 of 6 tries
         for _ in range(4):
             again = sweep(gb, op, grid=grid, settings=S, chunk=1, client=client, progress=False)
             xr.testing.assert_allclose(again, remote, rtol=0, atol=0)
+        with pytest.raises(RuntimeError, match="has already started"):
+            pin_workers(client)  # too late now: their thread pools are sized
     xr.testing.assert_allclose(remote, local, rtol=1e-12, atol=0)
     assert xr.load_dataset(tmp_path / "d.nc").identical(remote)
 
