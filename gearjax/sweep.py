@@ -331,8 +331,9 @@ def pin_workers(client) -> dict:
     without this every single-threaded worker still runs XLA on all the cores of its host,
     and the workers compete. On the 2-core development machine pinning the two workers of
     a `LocalCluster(n_workers=2, threads_per_worker=1)` made a 64-point wear sweep 1.43x
-    faster (11.8 against 16.8 s, benchmarks/sweep_throughput.py). Worker i of a host (in address order) gets
-    that host's core i, round robin when there are more workers than cores.
+    faster (11.8 against 16.8 s, benchmarks/sweep_throughput.py). Worker i of a host (in
+    address order) gets that host's core i, round robin when there are more workers than
+    cores.
 
     **Returns:** {worker address: [core]}. **Raises:** `RuntimeError` naming the workers
     whose JAX runtime has already started (restart them, e.g. `client.restart()`, then
