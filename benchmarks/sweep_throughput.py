@@ -27,6 +27,12 @@ import gearjax as gj
 from gearjax.sweep import Runner, Settings, memory_per_point, pin_workers, sweep, warm_up
 
 
+def rel_diff(a, b) -> float:
+    """Largest relative difference of two sweeps' harmonic amplitudes."""
+    return float(np.max(np.abs(a.harmonic_amplitude.values - b.harmonic_amplitude.values)
+                        / np.abs(b.harmonic_amplitude.values)))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=64)
@@ -77,9 +83,7 @@ def main(argv=None):
             t_dask = time.perf_counter() - t0
         rows.append({"path": f"Dask LocalCluster, 2 workers x 1 thread, chunks of {a.chunk}", "seconds": t_dask,
                      "sims_per_s": a.points / t_dask,
-                     "max_rel_diff_vs_local": float(np.max(np.abs(dd.harmonic_amplitude.values
-                                                                 - ds.harmonic_amplitude.values)
-                                                          / np.abs(ds.harmonic_amplitude.values)))})
+                     "max_rel_diff_vs_local": rel_diff(dd, ds)})
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
                 Client(cl) as client:
             client.wait_for_workers(2)
@@ -90,9 +94,7 @@ def main(argv=None):
             t_pin = time.perf_counter() - t0
         rows.append({"path": "the same, each worker pinned to one core (pin_workers)", "seconds": t_pin,
                      "sims_per_s": a.points / t_pin, "worker_cores": sorted(pinned.values()),
-                     "max_rel_diff_vs_local": float(np.max(np.abs(dp.harmonic_amplitude.values
-                                                                 - ds.harmonic_amplitude.values)
-                                                          / np.abs(ds.harmonic_amplitude.values)))})
+                     "max_rel_diff_vs_local": rel_diff(dp, ds)})
     print(f"{a.points}-point wear sweep, {s.settle} s + {s.duration} s per point at dt = {s.dt:g} s, EHL friction")
     print(f"{'path':<55} {'s':>8} {'sims/s':>8}")
     for r in rows:
