@@ -44,12 +44,16 @@ class Segments(NamedTuple):
 
     `length` (m, along the contact line), `u` (m, transverse position of each Gauss
     point measured from C, shape (n, G)), `weight` (Gauss weights summing to 1, shape (G,)),
-    G the number of Gauss points per segment.
+    G the number of Gauss points per segment; `mid` and `half` (m, shape (n,)): the
+    transverse midpoint and half-span of each segment, `u = mid + half x_g` with the
+    Gauss nodes x_g on [-1, 1] (`gauss_rule`).
     """
 
     length: Float[Array, " n"]
     u: Float[Array, "n G"]
     weight: Float[Array, " G"]
+    mid: Float[Array, " n"] | None = None
+    half: Float[Array, " n"] | None = None
 
 
 def pair_positions(s, p_bt, n_pairs: int, phase=0.0) -> Float[Array, " n"]:
@@ -82,8 +86,9 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
         length = jnp.where(inside, b, 0.0)
         if keep is not None:
             length = length * keep.spur_fraction
-        u = jnp.broadcast_to(jnp.asarray(DL)[..., None], jnp.shape(length) + (gx.size,))
-        return Segments(length, u, w)
+        mid = jnp.broadcast_to(jnp.asarray(DL), jnp.shape(length))
+        u = jnp.broadcast_to(mid[..., None], jnp.shape(length) + (gx.size,))
+        return Segments(length, u, w, mid, jnp.zeros_like(mid))
     # max / min as selects: the derivative of jnp.maximum splits ties evenly through a
     # division, a kernel of its own under jax.jacfwd on XLA:CPU (benchmarks/README.md)
     lo = _max(DL - B, a1)
@@ -95,8 +100,9 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
         hi = jnp.where((keep.beta == 0) & (keep.alpha < 0), lo, hi)
     span = _max(hi - lo, 0.0)
     mid = 0.5 * (lo + hi)
-    u = mid[..., None] + 0.5 * span[..., None] * jnp.asarray(gx)
-    return Segments(span / sin_beta_b, u, w)
+    half = 0.5 * span
+    u = mid[..., None] + half[..., None] * jnp.asarray(gx)
+    return Segments(span / sin_beta_b, u, w, mid, half)
 
 
 def active_interval(geom, wear_depth, wear_depth_gear=0.0):

@@ -292,7 +292,8 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
     else:  # one spur and one helical stage
         a, b = segments(True), segments(False)
         segs = a._replace(length=jnp.where(spur[:, None], a.length, b.length),
-                          u=jnp.where(spur[:, None, None], a.u, b.u))
+                          u=jnp.where(spur[:, None, None], a.u, b.u),
+                          mid=jnp.where(spur[:, None], a.mid, b.mid), half=jnp.where(spur[:, None], a.half, b.half))
     l_sum = stage_sums(jnp.sum(segs.length, axis=1))  # (2,)
     K = gb.mesh_stiffness.stiffness(L.k_l, l_sum, L.l_mean)
     F = K * defl + L.c_mesh * defl_dot
@@ -301,13 +302,12 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
         return _assemble(model, q, v, e_int, F, zero, zero, zero)
     # friction_loads of both stages at once (see there for the formulas)
     w = _max(F * L.inv_cos_bb, 0.0) * reciprocal(_max(l_sum, 1e-9))  # N/m per stage
-    w_pair = per_pair(w)[:, None, None]
-    wp = per_pair(L.omega_p + v[_IP])[:, None, None]
-    wg = per_pair(L.omega_g + v[_IG])[:, None, None]
-    ff_pair, tp_pair = friction.pair_loads(
-        segs.u, segs.length[:, :, None] * segs.weight, w_pair, wp, wg, L.L_AC[:, None, None],
-        L.L_CB[:, None, None], L.cos_bb[:, None, None], L.e_eff[:, None, None], L.roughness[:, None, None],
-        model.eta0)
+    w_pair = per_pair(w)[:, None]
+    wp = per_pair(L.omega_p + v[_IP])[:, None]
+    wg = per_pair(L.omega_g + v[_IG])[:, None]
+    ff_pair, tp_pair = friction.segment_loads(
+        segs.mid, segs.half, segs.length, w_pair, wp, wg, L.L_AC[:, None], L.L_CB[:, None], L.cos_bb[:, None],
+        L.e_eff[:, None], L.roughness[:, None], model.eta0)
     ff, tp = stage_sums(ff_pair), stage_sums(tp_pair)  # F_f, T_fp (2,)
     # T_fg = sum qm rho_g with rho_p + rho_g = L_AB at every point: one sum fewer
     tg = stage_sums((L.L_AC + L.L_CB) * ff_pair - tp_pair)

@@ -5,6 +5,7 @@ Anderson & Maddock 2007, J. Tribology 129:779).
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import equinox as eqx
@@ -222,6 +223,19 @@ class AbstractFrictionModel(eqx.Module):
         axes = tuple(range(1, jnp.ndim(qm)))
         return jnp.sum(qm, axis=axes), jnp.sum(qm * kin.rho_p, axis=axes)
 
+    def segment_loads(self, mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness,
+                      eta0):
+        """`pair_loads` of the `n_gauss` Gauss points of contact segments given by their
+        transverse midpoint `mid`, half-span `half` and length `length` (m, shape (P, F):
+        pairs x flanks; `u = mid + half x_g`, `dl = length w_g`, `segment_points`). The
+        other arguments as in `pair_loads`, broadcasting against (P, F). **Returns:** the
+        friction force and pinion torque of each pair (P,)."""
+        from .contact import gauss_rule
+        u, dl = segment_points(mid, half, length, *gauss_rule(self.n_gauss))
+        ex = (a if jnp.ndim(a) == 0 else a[..., None] for a in (w, omega_p, omega_g, L_AC, L_CB, cos_beta_b,
+                                                               e_eff, roughness))
+        return self.pair_loads(u, dl, *ex, eta0)
+
 
 class NoFriction(AbstractFrictionModel):
     """Friction-free contact (thesis 5.11.2)."""
@@ -262,6 +276,12 @@ class XuKahramanEHL(AbstractFrictionModel):
         # the base method's numbers, with the derivative written out (`ehl_pair_loads`)
         return ehl_pair_loads(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0,
                               self.v_eps)
+
+    def segment_loads(self, mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness,
+                      eta0):
+        # the base method's numbers, with the derivative summed per segment (`ehl_segment_loads`)
+        return ehl_segment_loads(mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness,
+                                 eta0, self.v_eps, self.n_gauss)
 
 
 def _ehl_points(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0, v_eps):
@@ -376,6 +396,61 @@ def _point_tangent(primals, kin, mu, tangents):
     return _sum(_mul(sg, dq), _mul(q, dsg))
 
 
+def _point_partials(primals, kin, mu):
+    """`qm` and its partial derivatives with respect to u, dl, w, omega_p and omega_g at
+    every point: the chain rule of `_point_tangent` for unit tangents, written with one
+    reciprocal per denominator (each shared by the five partials)."""
+    u, dl, w, wp, wg, L_AC, L_CB, cb, e_eff, rough, eta0, v_eps = primals
+    b = XU_B
+    rho_p, rho_g = kin.rho_p, kin.rho_g
+    mp = rho_p > RHO_MIN
+    mg = rho_g > RHO_MIN
+    rp, rg = jnp.maximum(rho_p, RHO_MIN), jnp.maximum(rho_g, RHO_MIN)
+    num, den = rp * rg, (rp + rg) * cb
+    num_u = jnp.where(mp, rg, 0.0) - jnp.where(mg, rp, 0.0)
+    den_u = cb * (jnp.where(mp, 1.0, 0.0) - jnp.where(mg, 1.0, 0.0))
+    load = jnp.maximum(w, 0.0) * e_eff
+    c1 = 2.0 * np.pi * PH_MIN**2
+    area = load * den + c1 * num
+    inv_area, inv_num, inv_den = 1.0 / area, 1.0 / num, 1.0 / den
+    lph_u = 0.5 * ((load * den_u + c1 * num_u) * inv_area - num_u * inv_num)
+    lph_w = jnp.where(w > 0.0, 0.5 * e_eff * den * inv_area, 0.0)
+    v_e = 0.5 * (kin.u1 + kin.u2)
+    mv = v_e > VE_MIN
+    v = jnp.maximum(v_e, VE_MIN)
+    inv_v = 1.0 / v
+    lv_u = jnp.where(mv, 0.5 * (wp - wg), 0.0) * inv_v
+    lv_p = jnp.where(mv, 0.5 * rho_p, 0.0) * inv_v
+    lv_g = jnp.where(mv, 0.5 * rho_g, 0.0) * inv_v
+    v_s = kin.v_s
+    avs = jnp.abs(v_s)
+    sgn = jnp.sign(v_s)
+    inv_avs = 1.0 / jnp.where(avs > 1e-12 * v, avs, 1.0)
+    ph_v = jnp.sqrt(area * inv_num) * inv_v * (1e-9 / np.sqrt(2.0 * np.pi))  # P_h / V (GPa s/m)
+    r = avs * ph_v  # |SR| P_h (GPa)
+    lg = jnp.log10(eta0 * 1e3)
+    cx = (b[3] - b[4] * jnp.exp(-(r * lg))) * lg  # d log mu / d r
+
+    def dlog_mu(avs_k, lph_k, lv_k, lnd_k):  # d log mu for the partials of |V_s|, log P_h, log V, log(N/D)
+        return (cx * (ph_v * avs_k + r * (lph_k - lv_k)) + b[1] * lph_k + b[2] * avs_k * inv_avs
+                + (b[5] - b[2]) * lv_k + b[7] * lnd_k)
+
+    vs_u = wp + wg
+    l_u = dlog_mu(sgn * vs_u, lph_u, lv_u, num_u * inv_num - den_u * inv_den)
+    l_w = (cx * r + b[1]) * lph_w
+    l_p = dlog_mu(sgn * rho_p, 0.0, lv_p, 0.0)
+    l_g = dlog_mu(-sgn * rho_g, 0.0, lv_g, 0.0)
+    q = (w * dl) * mu
+    z = v_s / v_eps
+    e = jnp.exp(-2.0 * jnp.clip(z, -20.0, 20.0))
+    inv = 1.0 / (1.0 + e)
+    sg = (1.0 - e) * inv
+    qs = q * sg
+    qd = jnp.where(jnp.abs(z) < 20.0, (4.0 / v_eps) * e * inv * inv, 0.0) * q  # q d sg / d V_s
+    return (qs, qs * l_u + qd * vs_u, (w * mu) * sg, (dl * mu) * sg + qs * l_w, qs * l_p + qd * rho_p,
+            qs * l_g - qd * rho_g)
+
+
 def _ehl_pair_loads_jvp(primals, tangents):
     tangents = tuple(map(_nz, tangents))
     kin, mu, qm = _ehl_points(*primals)
@@ -393,6 +468,111 @@ def _ehl_pair_loads_jvp(primals, tangents):
 
 
 ehl_pair_loads.defjvp(_ehl_pair_loads_jvp, symbolic_zeros=True)
+
+
+def _unit(x):
+    """A tangent of ones for input x (broadcasts like x)."""
+    return jnp.ones_like(x)
+
+
+def segment_points(mid, half, length, nodes, weights):
+    """Gauss points of segments: `u = mid + half x_g` (m) and the length each point stands
+    for, `dl = length w_g` (m); shapes S + (G,) from the segment shape S."""
+    return mid[..., None] + half[..., None] * nodes, length[..., None] * weights
+
+
+@functools.cache
+def _segment_loads(n_gauss: int):
+    """`ehl_segment_loads` for `n_gauss` Gauss points per segment (one custom-JVP function
+    per rule, its nodes and weights NumPy constants)."""
+    from .contact import gauss_rule
+
+    nodes, weights = gauss_rule(n_gauss)
+
+    def points(mid, half, length, w, wp, wg, L_AC, L_CB, cb, e_eff, rough, eta0, v_eps):
+        u, dl = segment_points(mid, half, length, nodes, weights)
+        ex = (a if jnp.ndim(a) == 0 else a[..., None] for a in (w, wp, wg, L_AC, L_CB, cb, e_eff, rough))
+        return (u, dl, *ex, eta0, v_eps)
+
+    @jax.custom_jvp
+    def loads(*args):
+        pt = points(*args)
+        _, _, qm = _ehl_points(*pt)
+        rho_p = pt[5] + pt[0]  # L_AC + u
+        # summed as in the JVP below (points, then segments), so both give the same numbers
+        return jnp.sum(jnp.sum(qm, axis=-1), axis=-1), jnp.sum(jnp.sum(qm * rho_p, axis=-1), axis=-1)
+
+    def jvp(primals, tangents):
+        dmid, dhalf, dlength, dw, dwp, dwg, dL_AC, dL_CB, dcb, de, drough, deta0, dveps = map(_nz, tangents)
+        rough = primals[10]
+        pt = points(*primals)
+        kin, mu, qm = _ehl_points(*pt)
+        rho_p = kin.rho_p
+        shape = qm.shape
+        seg = jnp.sum(qm, axis=-1), jnp.sum(qm * rho_p, axis=-1)  # per segment (P, F)
+        out = tuple(jnp.sum(x, axis=-1) for x in seg)
+        # The partial derivatives of the pair loads with respect to the segment and pair
+        # inputs, each a sum over the Gauss points (u = mid + half x_g, dl = length w_g),
+        # in one variadic reduction: one kernel, which computes the values that the partials
+        # share once per point. The tangent is then a few products per segment.
+        _, a_u, a_dl, a_w, a_wp, a_wg = (jnp.broadcast_to(a, shape) for a in _point_partials(pt, kin, mu))
+        x = jnp.broadcast_to(nodes, shape)
+        g = jnp.broadcast_to(weights, shape)
+        t_u = a_u * rho_p + qm  # torque: d(qm rho_p)/du
+        ops = (a_u, a_u * x, a_dl * g, a_w, a_wp, a_wg,
+               t_u, t_u * x, a_dl * g * rho_p, a_w * rho_p, a_wp * rho_p, a_wg * rho_p)
+        sums = jax.lax.reduce(tuple(jnp.broadcast_to(o, shape) for o in ops), (0.0,) * len(ops),
+                              lambda a, b: tuple(x + y for x, y in zip(a, b)), (qm.ndim - 1,))
+
+        def contract(s):
+            return _sum(_mul(s[0], dmid), _mul(s[1], dhalf), _mul(s[2], dlength), _mul(s[3], dw),
+                        _mul(s[4], dwp), _mul(s[5], dwg))
+
+        d = [contract(sums[:6]), contract(sums[6:])]
+        if drough is not None:  # log mu = ... + b9 exp(S), S one value per pair: a factor of the sums
+            k = (XU_B[8] * 1e6) * jnp.exp(rough * 1e6) * drough
+            d = [_sum(d[i], seg[i] * k) for i in range(2)]
+        # tangents of the geometry, the material and the oil (zero in the calibration): by point
+        rest = [None] * 12
+        for i, t in ((5, dL_AC), (6, dL_CB), (7, dcb), (8, de)):
+            rest[i] = None if t is None else t[..., None]
+        rest[10], rest[11] = deta0, dveps
+        dq = _point_tangent(pt, kin, mu, tuple(rest))
+        if dq is not None:
+            dq = jnp.broadcast_to(dq, shape)
+            d[0] = _sum(d[0], jnp.sum(dq, axis=-1))
+            d[1] = _sum(d[1], jnp.sum(dq * rho_p, axis=-1))
+        if dL_AC is not None:  # the torque arm rho_p = L_AC + u
+            d[1] = _sum(d[1], jnp.sum(qm * dL_AC[..., None], axis=-1))
+        d = [jnp.zeros(seg[i].shape) if t is None else jnp.broadcast_to(t, seg[i].shape) for i, t in enumerate(d)]
+        return out, tuple(jnp.sum(t, axis=-1) for t in d)
+
+    loads.defjvp(jvp, symbolic_zeros=True)
+    return loads
+
+
+def ehl_segment_loads(mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0,
+                      v_eps, n_gauss: int = 4):
+    """`XuKahramanEHL(v_eps, n_gauss).segment_loads(...)` (see
+    `AbstractFrictionModel.segment_loads`): the friction force and pinion friction torque
+    of each pair (N, N m; shape (P,)) from its contact segments (`mid`, `half`, `length`
+    in m, shape (P, F)), with a hand-written forward derivative (JVP; reverse mode
+    transposes it).
+
+    The values are those of `ehl_pair_loads` at the segments' Gauss points. The derivative
+    is arranged for XLA:CPU: the partial derivatives of the two sums with respect to the
+    segment inputs, the load per length and the shaft speeds are summed over the Gauss
+    points of each segment in one variadic reduction, computed from the primal values
+    alone; the tangent is a handful of products per segment. Under `jax.jacfwd` no
+    expensive per-point value is read through the broadcast along the tangent axis, which
+    made each such value a kernel of its own (`ehl_pair_loads`, benchmarks/README.md).
+    The roughness enters through a factor of the sums; tangents of the geometry, the
+    modulus, the viscosity and `v_eps` use the per-point chain rule of `ehl_pair_loads`.
+    tests/test_friction.py compares every argument's derivative with JAX's derivative of
+    the composition (1e-12, under `jvp`, `jacfwd` and `grad`).
+    """
+    return _segment_loads(int(n_gauss))(mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff,
+                                        roughness, eta0, v_eps)
 
 
 def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_g, normal_force,

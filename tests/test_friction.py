@@ -4,12 +4,16 @@ import numpy as np
 import pytest
 
 import gearjax as gj
+from gearjax.contact import gauss_rule
 from gearjax.dynamics import build_model, stage_state, static_equilibrium
 from gearjax.friction import (
+    RHO_MIN,
     AbstractFrictionModel,
     contact_kinematics,
     effective_modulus,
     ehl_pair_loads,
+    ehl_segment_loads,
+    segment_points,
     tanh_quotient,
     xu_kahraman_mu,
     xu_kahraman_mu_of,
@@ -197,6 +201,88 @@ def test_ehl_pair_loads_derivative_equals_autodiff_of_the_composition(thesis):
     for a, b, p in zip(t_new, t_ref, t_pts):
         scale = float(jnp.max(jnp.sum(jnp.abs(p.reshape(6, 8)), axis=1)))  # the size of the summed terms
         assert float(jnp.max(jnp.abs(a - b))) <= 1e-12 * scale
+
+
+def _segment_load_inputs(thesis):
+    """Inputs of `segment_loads` for 10 pairs x 2 flanks of stage 1: segments inside the
+    path, Gauss points beyond its ends (clamped radii), empty segments, unloaded pairs, a
+    pair slower than the entrainment-speed floor, and a zero-span segment at the pitch
+    point (all its points there: zero coefficient)."""
+    gb, op = thesis
+    s, g = gb.stages[0], gb.stages[0].geometry()
+    rng = np.random.default_rng(11)
+    P, F = 10, 2
+    L_CD = float(g.L_CD)
+    mid = rng.uniform(0.0, L_CD, (P, F))
+    half = rng.uniform(0.0, 3e-3, (P, F))
+    L_AC, L_CB = float(g.L_AC), float(g.L_AB - g.L_AC)
+    mid[0] = (-L_AC + 2e-4, L_CB - 2e-4)  # radii of curvature below RHO_MIN (clamped)
+    half[0] = 1e-3
+    length = half / float(jnp.sin(g.beta_b)) * 2
+    length[1, 1] = half[1, 1] = 0.0  # an empty flank
+    w = rng.uniform(1e4, 3e5, (P, 1))
+    w[2] = 0.0  # unloaded
+    wp = rng.uniform(100.0, 200.0, (P, 1))
+    wp[3] = 1e-4  # V_e below VE_MIN
+    wg = wp * s.z_p / s.z_g
+    mid[4, 0] = (wg[4, 0] * L_CB - wp[4, 0] * L_AC) / (wp[4, 0] + wg[4, 0])  # the pitch point
+    half[4, 0] = 0.0
+    e_eff = effective_modulus(s.young_modulus, s.poisson_ratio, s.young_modulus, s.poisson_ratio)
+    col = lambda x: np.full((P, 1), float(x))  # noqa: E731
+    args = (mid, half, length, w, wp, wg, col(L_AC), col(L_CB), col(jnp.cos(g.beta_b)), col(e_eff),
+            col(s.roughness), np.float64(gb.oil.dynamic_viscosity(op.oil_temperature)), np.float64(0.01))
+    return tuple(jnp.asarray(a) for a in args), rng
+
+
+def test_ehl_segment_loads_derivative_equals_autodiff_of_the_composition(thesis):
+    """`ehl_segment_loads` (the friction of the fused vector field) against JAX's own
+    derivative of the composition (`AbstractFrictionModel.segment_loads`): values, the
+    JVP of each argument alone (the others symbolic zeros) and of all at once, jax.jacfwd
+    (batched tangents) and jax.grad (the transposed JVP)."""
+    args, rng = _segment_load_inputs(thesis)
+    G = 4
+
+    def ref(*a):
+        return AbstractFrictionModel.segment_loads(gj.XuKahramanEHL(v_eps=a[-1], n_gauss=G), *a[:-1])
+
+    def new(*a):
+        return ehl_segment_loads(*a, n_gauss=G)
+
+    # the composition itself is the point-wise one: segment_points then pair_loads
+    u, _ = segment_points(*args[:3], *gauss_rule(G))
+    rho_p, rho_g = args[6][..., None] + u, args[7][..., None] - u
+    assert float(jnp.min(rho_p)) < RHO_MIN and float(jnp.min(rho_g)) < RHO_MIN  # both clamps exercised
+    for r, n in zip(ref(*args), new(*args)):
+        assert float(jnp.max(jnp.abs(r))) > 1e-3  # loaded (N, N m): not a vacuous comparison
+        np.testing.assert_allclose(n, r, rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(r))))
+    assert float(new(*args)[0][2]) == 0.0  # the unloaded pair
+    tangents = tuple(jnp.asarray(rng.normal(size=jnp.shape(a))) * (jnp.abs(a) + 1e-9) for a in args)
+
+    def close(a, b, what):
+        scale = float(jnp.max(jnp.abs(b)))
+        assert scale > 0.0, what
+        assert float(jnp.max(jnp.abs(a - b))) <= 1e-12 * scale, what
+
+    for k in range(len(args)):
+        def one(f, k=k):
+            return lambda x: f(*args[:k], x, *args[k + 1:])
+        _, t_ref = jax.jvp(one(ref), (args[k],), (tangents[k],))
+        _, t_new = jax.jvp(one(new), (args[k],), (tangents[k],))
+        for a, b in zip(t_new, t_ref):
+            close(a, b, f"argument {k}")
+    _, t_ref = jax.jvp(ref, args, tangents)
+    _, t_new = jax.jvp(new, args, tangents)
+    for a, b in zip(t_new, t_ref):
+        close(a, b, "all arguments")
+    # batched tangents (jax.jacfwd) with respect to segment, load, speed and roughness inputs
+    jac = [jax.jacfwd(lambda m, h, w, wp, S, f=f: f(m, h, args[2], w, wp, *args[5:10], S, *args[11:]),
+                      argnums=(0, 1, 2, 3, 4))(args[0], args[1], args[3], args[4], args[10]) for f in (ref, new)]
+    for a, b in zip(jax.tree_util.tree_leaves(jac[1]), jax.tree_util.tree_leaves(jac[0])):
+        close(a, b, "jacfwd")
+    g_ref = jax.grad(lambda a: jnp.sum(ref(*a)[1]) + jnp.sum(ref(*a)[0]))(args)
+    g_new = jax.grad(lambda a: jnp.sum(new(*a)[1]) + jnp.sum(new(*a)[0]))(args)
+    for k, (a, b) in enumerate(zip(g_new, g_ref)):
+        close(a, b, f"grad {k}")
 
 
 @pytest.mark.parametrize("model", [gj.NoFriction(), gj.ConstantFriction(mu=0.05), gj.XuKahramanEHL()])
