@@ -575,8 +575,8 @@ def main(argv=None):
     p.add_argument("--plot", metavar="OUT.png", help="plot measured against fitted amplitudes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--cores", type=int, help="run on this many CPU cores (default: all the process may use). On "
-                   "the 2-core development machine one core made the fit 1.28x faster (37.6 against 48.0 s) and "
-                   "its compilation 1.2x slower (gearjax.runtime)")
+                   "the 2-core development machine one core made the fit's iterations 1.16x faster (25.5 against "
+                   "29.7 s) and its compilation 1.7x slower (26.0 against 15.2 s) (gearjax.runtime)")
     p.set_defaults(func=cmd_calibrate)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
                        description="Mesh lines of one channel of a recording (text/csv, .zip, .npy, .npz, .mat; "

@@ -2,11 +2,11 @@
 
 XLA:CPU sizes its thread pool from the cores the process may run on (its CPU affinity)
 when JAX's CPU runtime starts, at the first JAX computation. With two or more threads it
-runs independent kernels at once. On the 2-core development machine one core makes
-forward-mode gradients faster: `jax.jacfwd` of 3 parameters over 1.3 simulated seconds
-took 13.9-16.8 s on two cores and 11.0-13.0 s on one (two runs each); the 3-parameter
-calibration fit took 48.0 s on two cores and 37.6 s on one, and compiled 1.2x slower on
-one core (benchmarks/README.md, "Threads"). The CPU affinity is the way JAX's maintainers
+runs independent kernels at once. On the 2-core development machine (2026-12-15 runs)
+one core no longer makes forward-mode gradients faster: `jax.jacfwd` of 3 parameters
+over 1.3 simulated seconds took 7.11-7.61 s on two cores and 7.90 s on one; the
+3-parameter calibration fit's iterations took 29.7 s on two cores and 25.5 s on one, and
+its first call compiled 1.7x slower on one core (benchmarks/README.md, "Threads"). The CPU affinity is the way JAX's maintainers
 give to limit its threads (jax-ml/jax#1539): `taskset -c 0 python ...` from the shell, or
 `use_cpu_cores` below from Python, before any JAX computation.
 """
