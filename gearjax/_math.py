@@ -14,7 +14,8 @@ against `numpy.log` on 2e5 values spanning 1e-13 to 1e13: at most 1 ulp
 (tests/test_math.py; 2 ulp with the plain `2 s p` sum). It is 1.4 ns per element in the
 same loop, and it has no division with two users, so XLA:CPU fuses it whole into the
 kernel that uses it. Its derivative is defined as 1/x
-(`jax.custom_jvp`), so `grad`, `jvp` and `vmap` behave as for `jnp.log`.
+(`jax.custom_jvp`, whose rule calls `log` again so that second and higher derivatives are
+right too), so `grad`, `jvp`, `hessian` and `vmap` behave as for `jnp.log`.
 
 Special arguments give what `jnp.log` gives under XLA:CPU, which flushes subnormals to
 zero: -inf for zero and subnormals, NaN for negative numbers and NaN, inf for inf, so
@@ -73,7 +74,10 @@ def log(x):
 def _log_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
     x = jnp.asarray(x, dtype=jnp.float64)
-    return _log_core(x), dx / x
+    # the primal through `log` itself, not `_log_core`: a derivative of this rule (second
+    # and higher derivatives) then uses this rule again; through `_log_core`'s bit
+    # operations it would be zero
+    return log(x), dx / x
 
 
 @jax.custom_jvp

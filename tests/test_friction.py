@@ -13,6 +13,7 @@ from gearjax.friction import (
     effective_modulus,
     ehl_pair_loads,
     ehl_segment_loads,
+    kinematics_at,
     segment_points,
     tanh_quotient,
     xu_kahraman_mu,
@@ -236,14 +237,17 @@ def _segment_load_inputs(thesis):
 
 def test_ehl_segment_loads_derivative_equals_autodiff_of_the_composition(thesis):
     """`ehl_segment_loads` (the friction of the fused vector field) against JAX's own
-    derivative of the composition (`AbstractFrictionModel.segment_loads`): values, the
-    JVP of each argument alone (the others symbolic zeros) and of all at once, jax.jacfwd
-    (batched tangents) and jax.grad (the transposed JVP)."""
+    derivative of the composition (`segment_points`, then the base `pair_loads`): values,
+    the JVP of each argument alone (the others symbolic zeros) and of all at once,
+    jax.jacfwd (batched tangents), jax.grad (the transposed JVP) and second derivatives
+    (the JVP rule differentiated; checked against central differences too)."""
     args, rng = _segment_load_inputs(thesis)
     G = 4
 
-    def ref(*a):
-        return AbstractFrictionModel.segment_loads(gj.XuKahramanEHL(v_eps=a[-1], n_gauss=G), *a[:-1])
+    def ref(*a):  # the composition with JAX's own derivative (the base pair_loads, not ehl_pair_loads)
+        u, dl = segment_points(a[0], a[1], a[2], *gauss_rule(G))
+        ex = (x[..., None] for x in a[3:11])
+        return AbstractFrictionModel.pair_loads(gj.XuKahramanEHL(v_eps=a[-1], n_gauss=G), u, dl, *ex, a[11])
 
     def new(*a):
         return ehl_segment_loads(*a, n_gauss=G)
@@ -258,10 +262,26 @@ def test_ehl_segment_loads_derivative_equals_autodiff_of_the_composition(thesis)
     assert float(new(*args)[0][2]) == 0.0  # the unloaded pair
     tangents = tuple(jnp.asarray(rng.normal(size=jnp.shape(a))) * (jnp.abs(a) + 1e-9) for a in args)
 
-    def close(a, b, what):
-        scale = float(jnp.max(jnp.abs(b)))
+    def close(a, b, what, scale=None):
+        # relative to the largest value, or to the size of the terms that a sum over the
+        # Gauss points adds up (a sum of opposite-signed flank terms cancels)
+        scale = float(jnp.max(jnp.abs(b))) if scale is None else scale
         assert scale > 0.0, what
         assert float(jnp.max(jnp.abs(a - b))) <= 1e-12 * scale, what
+
+    def points(*a):  # the two summands at every point (P, F, G), JAX's derivative
+        u, dl = segment_points(a[0], a[1], a[2], *gauss_rule(G))
+        ex = [x[..., None] for x in a[3:11]]
+        kin = kinematics_at(u, ex[3], ex[4], ex[5], ex[1], ex[2], ex[0], ex[6])
+        qm = tanh_quotient((ex[0] * dl) * xu_kahraman_mu_of(kin, a[11], ex[7]), kin.v_s / a[12])
+        return qm, qm * kin.rho_p
+
+    def term_scale(tangents_in):  # largest per-pair sum of |terms| of the tangent
+        _, c = jax.jvp(points, args, tangents_in)
+        return max(float(jnp.max(jnp.sum(jnp.abs(x), axis=(1, 2)))) for x in c)
+
+    def zero_but(k, t):
+        return tuple(t if i == k else jnp.zeros_like(a) for i, a in enumerate(args))
 
     for k in range(len(args)):
         def one(f, k=k):
@@ -269,20 +289,51 @@ def test_ehl_segment_loads_derivative_equals_autodiff_of_the_composition(thesis)
         _, t_ref = jax.jvp(one(ref), (args[k],), (tangents[k],))
         _, t_new = jax.jvp(one(new), (args[k],), (tangents[k],))
         for a, b in zip(t_new, t_ref):
-            close(a, b, f"argument {k}")
+            close(a, b, f"argument {k}", term_scale(zero_but(k, tangents[k])))
     _, t_ref = jax.jvp(ref, args, tangents)
     _, t_new = jax.jvp(new, args, tangents)
     for a, b in zip(t_new, t_ref):
-        close(a, b, "all arguments")
+        close(a, b, "all arguments", term_scale(tangents))
     # batched tangents (jax.jacfwd) with respect to segment, load, speed and roughness inputs
     jac = [jax.jacfwd(lambda m, h, w, wp, S, f=f: f(m, h, args[2], w, wp, *args[5:10], S, *args[11:]),
                       argnums=(0, 1, 2, 3, 4))(args[0], args[1], args[3], args[4], args[10]) for f in (ref, new)]
     for a, b in zip(jax.tree_util.tree_leaves(jac[1]), jax.tree_util.tree_leaves(jac[0])):
         close(a, b, "jacfwd")
-    g_ref = jax.grad(lambda a: jnp.sum(ref(*a)[1]) + jnp.sum(ref(*a)[0]))(args)
+    # reverse mode (the transposed JVP) against the composition's gradient in forward mode:
+    # JAX's own reverse pass of the composition differs from its forward pass by 2.5e-12
+    # of the terms for v_eps (7.3049546058064 against 7.3049546058255), more than the
+    # tolerance; the hand-written one gives 7.3049546058247 both ways
     g_new = jax.grad(lambda a: jnp.sum(new(*a)[1]) + jnp.sum(new(*a)[0]))(args)
-    for k, (a, b) in enumerate(zip(g_new, g_ref)):
-        close(a, b, f"grad {k}")
+    for k, a in enumerate(g_new):
+        def total(x, k=k):
+            out = ref(*args[:k], x, *args[k + 1:])
+            return jnp.sum(out[0]) + jnp.sum(out[1])
+        b = jax.jacfwd(total)(args[k])
+        # the size of the terms of each gradient element: sum over points of |d summand / d arg|
+        jac_k = jax.jacfwd(lambda x, k=k: points(*args[:k], x, *args[k + 1:]))(args[k])
+        sizes = sum(jnp.sum(jnp.abs(j), axis=(0, 1, 2)) for j in jac_k)
+        close(a, b, f"grad {k}", float(jnp.max(sizes)))
+    # second derivatives (the JVP rule differentiated again), with respect to the segment
+    # midpoints, the load and the pinion speed, against the composition and, for one
+    # column, against central differences of its gradient. The unloaded pair is loaded
+    # here: at w = 0 (the kink of max(w, 0)) JAX's maximum splits the derivative in half and
+    # the hand-written rule takes the unloaded side, so their second derivatives differ there
+    smooth = args[:3] + (args[3].at[2].set(1e4),) + args[4:]
+    for k in (0, 3, 4):
+        def total(x, f, k=k):
+            out = f(*smooth[:k], x, *smooth[k + 1:])
+            return jnp.sum(out[0]) + jnp.sum(out[1])
+        h_ref = jax.jacfwd(jax.grad(lambda x: total(x, ref)))(smooth[k])
+        h_new = jax.jacfwd(jax.grad(lambda x: total(x, new)))(smooth[k])
+        close(h_new, h_ref, f"second derivative {k}")
+        grad_ref = jax.grad(lambda x: total(x, ref))
+        idx = (5,) + (0,) * (smooth[k].ndim - 1)
+        step = 1e-4 * float(jnp.abs(smooth[k][idx]))
+        e = jnp.zeros_like(smooth[k]).at[idx].set(step)
+        fd = (grad_ref(smooth[k] + e) - grad_ref(smooth[k] - e)) / (2 * step)
+        col = h_ref[(Ellipsis,) + idx]
+        assert float(jnp.max(jnp.abs(col))) > 0.0
+        np.testing.assert_allclose(fd, col, rtol=1e-5, atol=1e-6 * float(jnp.max(jnp.abs(col))))
 
 
 @pytest.mark.parametrize("model", [gj.NoFriction(), gj.ConstantFriction(mu=0.05), gj.XuKahramanEHL()])

@@ -33,6 +33,15 @@ def test_log_transformations():
     np.testing.assert_array_equal(jax.jit(log)(x), log(x))
     fd = (log(x * (1 + 1e-6)) - log(x * (1 - 1e-6))) / (2e-6 * x)
     np.testing.assert_allclose(fd * x, 1.0, rtol=1e-8)
+    # second and third derivatives (the rule's primal goes through `log` again; through the
+    # bit operations of its core they came out zero, and Hessians of the friction wrong)
+    d2 = jax.vmap(jax.grad(jax.grad(log)))(x)
+    np.testing.assert_allclose(d2, -1.0 / x**2, rtol=1e-15)
+    np.testing.assert_allclose(jax.vmap(jax.hessian(log))(x), -1.0 / x**2, rtol=1e-15)
+    np.testing.assert_allclose(jax.vmap(jax.jacfwd(jax.jacfwd(jax.jacfwd(log))))(x), 2.0 / x**3, rtol=1e-15)
+    # the derivative of a function of log's value (the value's own derivative enters)
+    np.testing.assert_allclose(jax.vmap(jax.grad(jax.grad(lambda a: log(a) ** 2)))(x),
+                               (2.0 - 2.0 * jnp.log(x)) / x**2, rtol=1e-12, atol=1e-300)
 
 
 def test_reciprocal_maximum_minimum_values_and_derivatives():
