@@ -70,3 +70,12 @@ def test_sweep_throughput_quick(tmp_path):
 def test_calibration_time_quick(tmp_path):
     out = load("calibration_time").main(["--quick", "--json", str(tmp_path / "c.json")])
     assert out["iterations"] >= 1 and out["fit_s"] > 0 and set(out["values"]) == {"damping", "stiffness_1", "wear_1"}
+
+
+@pytest.mark.slow
+def test_derivative_forms_quick(tmp_path):
+    out = load("derivative_forms").main(["--quick", "--json", str(tmp_path / "d.json")])
+    assert {(r["form"], r["mode"]) for r in out["rows"]} == {
+        (f, m) for f in ("segment", "point", "autodiff") for m in ("forward", "jacfwd", "grad")}
+    # the three forms of the EHL derivative differentiate the same function
+    assert all(r["max_rel_diff_vs_autodiff"] < 1e-9 for r in out["rows"])
