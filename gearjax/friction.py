@@ -15,6 +15,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
 from ._math import log as fast_log
+from .contact import gauss_rule
 
 # Xu et al. (2007) regression coefficients b1..b9 (the thesis rounds them).
 XU_B = np.array([-8.916465, 1.03303, 1.036077, -0.354068, 2.812084, -0.100601, 0.752755, -0.390958, 0.620305])
@@ -230,7 +231,6 @@ class AbstractFrictionModel(eqx.Module):
         pairs x flanks; `u = mid + half x_g`, `dl = length w_g`, `segment_points`). The
         other arguments as in `pair_loads`, broadcasting against (P, F). **Returns:** the
         friction force and pinion torque of each pair (P,)."""
-        from .contact import gauss_rule
         u, dl = segment_points(mid, half, length, *gauss_rule(self.n_gauss))
         ex = (a if jnp.ndim(a) == 0 else a[..., None] for a in (w, omega_p, omega_g, L_AC, L_CB, cos_beta_b,
                                                                e_eff, roughness))
@@ -397,7 +397,7 @@ def _point_tangent(primals, kin, mu, tangents):
 
 
 def _point_partials(primals, kin, mu):
-    """`qm` and its partial derivatives with respect to u, dl, w, omega_p and omega_g at
+    """The partial derivatives of `qm` with respect to u, dl, w, omega_p and omega_g at
     every point: the chain rule of `_point_tangent` for unit tangents, written with one
     reciprocal per denominator (each shared by the five partials)."""
     u, dl, w, wp, wg, L_AC, L_CB, cb, e_eff, rough, eta0, v_eps = primals
@@ -447,7 +447,7 @@ def _point_partials(primals, kin, mu):
     sg = (1.0 - e) * inv
     qs = q * sg
     qd = jnp.where(jnp.abs(z) < 20.0, (4.0 / v_eps) * e * inv * inv, 0.0) * q  # q d sg / d V_s
-    return (qs, qs * l_u + qd * vs_u, (w * mu) * sg, (dl * mu) * sg + qs * l_w, qs * l_p + qd * rho_p,
+    return (qs * l_u + qd * vs_u, (w * mu) * sg, (dl * mu) * sg + qs * l_w, qs * l_p + qd * rho_p,
             qs * l_g - qd * rho_g)
 
 
@@ -485,8 +485,6 @@ def segment_points(mid, half, length, nodes, weights):
 def _segment_loads(n_gauss: int):
     """`ehl_segment_loads` for `n_gauss` Gauss points per segment (one custom-JVP function
     per rule, its nodes and weights NumPy constants)."""
-    from .contact import gauss_rule
-
     nodes, weights = gauss_rule(n_gauss)
 
     def points(mid, half, length, w, wp, wg, L_AC, L_CB, cb, e_eff, rough, eta0, v_eps):
@@ -515,7 +513,7 @@ def _segment_loads(n_gauss: int):
         # inputs, each a sum over the Gauss points (u = mid + half x_g, dl = length w_g),
         # in one variadic reduction: one kernel, which computes the values that the partials
         # share once per point. The tangent is then a few products per segment.
-        _, a_u, a_dl, a_w, a_wp, a_wg = (jnp.broadcast_to(a, shape) for a in _point_partials(pt, kin, mu))
+        a_u, a_dl, a_w, a_wp, a_wg = (jnp.broadcast_to(a, shape) for a in _point_partials(pt, kin, mu))
         x = jnp.broadcast_to(nodes, shape)
         g = jnp.broadcast_to(weights, shape)
         t_u = a_u * rho_p + qm  # torque: d(qm rho_p)/du
