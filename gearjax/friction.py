@@ -470,11 +470,6 @@ def _ehl_pair_loads_jvp(primals, tangents):
 ehl_pair_loads.defjvp(_ehl_pair_loads_jvp, symbolic_zeros=True)
 
 
-def _unit(x):
-    """A tangent of ones for input x (broadcasts like x)."""
-    return jnp.ones_like(x)
-
-
 def segment_points(mid, half, length, nodes, weights):
     """Gauss points of segments: `u = mid + half x_g` (m) and the length each point stands
     for, `dl = length w_g` (m); shapes S + (G,) from the segment shape S."""
