@@ -79,3 +79,24 @@ def test_derivative_forms_quick(tmp_path):
         (f, m) for f in ("segment", "point", "autodiff") for m in ("forward", "jacfwd", "grad")}
     # the three forms of the EHL derivative differentiate the same function
     assert all(r["max_rel_diff_vs_autodiff"] < 1e-9 for r in out["rows"])
+
+
+@pytest.mark.slow
+def test_forward_breakdown_quick(tmp_path):
+    from gearjax import friction
+
+    before = {k: getattr(friction, k) for k in ("fast_log", "xu_kahraman_mu_of", "tanh_quotient", "jnp")}
+    loads = friction.XuKahramanEHL.segment_loads
+    out = load("forward_breakdown").main(["--quick", "--json", str(tmp_path / "fb.json")])
+    for rows in (out["one_trajectory"], out["batch_rows"]):
+        names = [r["variant"] for r in rows]
+        assert names == ["ehl", "ehl_logs_free", "ehl_exps_free", "constant_mu", "constant_mu_sign_free",
+                         "zero_loads", "no_friction", "ConstantFriction"]
+        kern = {r["variant"]: r["loop_kernels"] for r in rows}
+        # the stand-ins keep the step's kernels; only removing the loads (and friction) removes kernels
+        assert len({kern[n] for n in names[:5]}) == 1
+        assert kern["zero_loads"] < kern["ehl"] and kern["no_friction"] < kern["zero_loads"]
+        assert all(r["us"] > 0 for r in rows)
+    # the stand-ins are gone afterwards: the library is as it was
+    assert {k: getattr(friction, k) for k in before} == before
+    assert friction.XuKahramanEHL.segment_loads is loads
