@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -100,3 +101,15 @@ def test_forward_breakdown_quick(tmp_path):
     # the stand-ins are gone afterwards: the library is as it was
     assert {k: getattr(friction, k) for k in before} == before
     assert friction.XuKahramanEHL.segment_loads is loads
+
+
+@pytest.mark.slow
+def test_harmonics_vs_scipy_quick(tmp_path):
+    out = load("harmonics_vs_scipy").main(["--quick", "--json", str(tmp_path / "h.json")])
+    rows = {(r["code"], r["method"]): r for r in out["rows"]}
+    assert set(rows) == {("gearjax", "RK4 dt=5us"), ("gearjax", "RK4 dt=10us"), ("numpy", "RK4 dt=5us"),
+                         ("scipy", "DOP853 rtol=0.0001")}
+    # the same RK4 in NumPy and in gearjax reads the same harmonics (the reference's own code path)
+    assert abs(rows[("numpy", "RK4 dt=5us")]["error"] - rows[("gearjax", "RK4 dt=5us")]["error"]) < 1e-6
+    assert all(r["x_gearjax_equal_accuracy"] > 0 for r in out["rows"])
+    assert np.all(np.asarray(out["reference_harmonics"]) > 0)
