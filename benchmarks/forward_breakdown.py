@@ -10,7 +10,7 @@ nothing); the rows are not models to use.
 |---|---|
 | `ehl` | nothing: `XuKahramanEHL`, the default model |
 | `ehl_logs_free` | the five logarithms of the coefficient (`fast_log(x)` -> `0 x + 1`) |
-| `ehl_exps_free` | the three exponentials (the coefficient's two and the sign's; `jnp.exp(x)` -> `0 x + 1` in `gearjax.friction`) |
+| `ehl_exps_free` | every `jnp.exp` of `gearjax.friction` (`-> 0 x + 1`): the three per point (the coefficient's two, the sign's) and the roughness term's one per pair |
 | `constant_mu` | the whole Xu-Kahraman coefficient (mu = 0.04), the path otherwise kept |
 | `constant_mu_sign_free` | and the smoothed sign's exponential (`tanh_quotient(q, z)` -> `q sign(z) / (1 + 0 z)`) |
 | `zero_loads` | and the per-point friction loads (the pair loads are zeros; contact segments and the load per length kept) |
@@ -55,7 +55,7 @@ from gearjax import friction as fr  # noqa: E402
 PIECE = {  # what the difference between a row and the next rung costs
     "ehl": "the Xu-Kahraman coefficient",
     "ehl_logs_free": "its five logarithms (against ehl)",
-    "ehl_exps_free": "the three exponentials (against ehl)",
+    "ehl_exps_free": "its exponentials and the sign's (against ehl)",
     "constant_mu": "the smoothed sign's exponential",
     "constant_mu_sign_free": "the rest of the per-point loads (points, speeds, products, division, two sums)",
     "zero_loads": "the rest of the friction path (load per length, stage sums, torques)",
