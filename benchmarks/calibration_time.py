@@ -20,14 +20,14 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import gearjax as gj
-from gearjax.calibrate import PARAMETERS, Problem, Settings, fit
+from gearjax.calibrate import Problem, fit
+from gearjax.simulate import Settings
 from gearjax.targets import targets_from_rows
 
-TRUTH = {"damping": 0.065, "stiffness_1": 1.06, "wear_1": 0.03}
+K1 = "stiffness_density_n_per_mm_um_1"
 
 
 def main(argv=None):
@@ -35,7 +35,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="2 iterations of 0.005 s + 0.01 s runs (smoke test)")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args(argv)
-    gb, _ = gj.load_gearbox()
+    gb, op = gj.load_gearbox()
+    TRUTH = {"mesh_damping_ratio": 0.065, K1: 1.06 * gj.parameters.get(K1).value(gb, op), "wear_ratio_1": 0.03}
     settings = Settings(settle=0.005, duration=0.01) if a.quick else Settings()
     sig = 20 * np.log10(1.03)
     rows = [{"speed_rpm": sp, "load_nm": 316.0, "oil_temp_c": 60.0, "stage": st, "harmonic": h, "sideband": 0,
@@ -43,7 +44,7 @@ def main(argv=None):
     t0 = targets_from_rows(rows, "synthetic")
     names = tuple(TRUTH)
     p = Problem(gb, t0, names, settings)
-    th = jnp.array([PARAMETERS[n][3](TRUTH[n]) for n in names])
+    th = p.theta_of(TRUTH)
     amp = np.asarray(jax.jit(p.amplitudes)(th)[0])
     noise = np.exp(np.random.default_rng(1).normal(0.0, np.log(1.03), amp.size))
     p = Problem(gb, dataclasses.replace(t0, amplitude=amp * noise), names, settings)
@@ -68,7 +69,7 @@ def main(argv=None):
     print(f"fit: {res.iterations} iterations in {total:.1f} s ({out['s_per_iteration']:.1f} s per iteration; "
           "the held-damping stage included)")
     for n in names:
-        print(f"  {n:12s} {res.values[n]:.5g} +- {res.std_errors[n]:.2g} (truth {TRUTH[n]})")
+        print(f"  {n:34s} {res.values[n]:.5g} +- {res.std_errors[n]:.2g} (truth {TRUTH[n]:.5g})")
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
     return out

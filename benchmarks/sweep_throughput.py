@@ -24,7 +24,9 @@ import jax
 import numpy as np
 
 import gearjax as gj
-from gearjax.sweep import Runner, Settings, memory_per_point, pin_workers, sweep, warm_up
+from gearjax.runtime import pin_workers
+from gearjax.simulate import Settings
+from gearjax.sweep import Runner, memory_per_point, sweep, warm_up
 
 
 def rel_diff(a, b) -> float:
@@ -48,7 +50,7 @@ def main(argv=None):
     gb, op = gj.load_gearbox()
     s = Settings(duration=a.duration, settle=a.settle)
     wear = np.linspace(0.0, 0.1, a.points)
-    grid = {"wear_ratio": wear}
+    grid = {"wear_ratio_1": wear}
     rows = []
 
     # sequential single runs (one compiled function, a Python loop)
@@ -61,8 +63,8 @@ def main(argv=None):
     rows.append({"path": "sequential single runs", "seconds": t_seq, "sims_per_s": a.points / t_seq})
 
     # vmapped chunks
-    run = Runner(gb, op, ("wear_ratio",), s)
-    sweep(gb, op, grid={"wear_ratio": wear[:a.chunk]}, settings=s, chunk=a.chunk, runner=run, progress=False)
+    run = Runner(gb, op, ("wear_ratio_1",), s)
+    sweep(gb, op, grid={"wear_ratio_1": wear[:a.chunk]}, settings=s, chunk=a.chunk, runner=run, progress=False)
     t0 = time.perf_counter()
     ds = sweep(gb, op, grid=grid, settings=s, chunk=a.chunk, runner=run, progress=False)
     t_vmap = time.perf_counter() - t0
@@ -77,7 +79,7 @@ def main(argv=None):
 
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
                 Client(cl) as client:
-            warm_up(client, gb, op, ("wear_ratio",), s, a.chunk)  # compile on both workers
+            warm_up(client, gb, op, ("wear_ratio_1",), s, a.chunk)  # compile on both workers
             t0 = time.perf_counter()
             dd = sweep(gb, op, grid=grid, settings=s, chunk=a.chunk, client=client, progress=False)
             t_dask = time.perf_counter() - t0
@@ -88,7 +90,7 @@ def main(argv=None):
                 Client(cl) as client:
             client.wait_for_workers(2)
             pinned = pin_workers(client)  # one core each, before their first JAX computation
-            warm_up(client, gb, op, ("wear_ratio",), s, a.chunk)
+            warm_up(client, gb, op, ("wear_ratio_1",), s, a.chunk)
             t0 = time.perf_counter()
             dp = sweep(gb, op, grid=grid, settings=s, chunk=a.chunk, client=client, progress=False)
             t_pin = time.perf_counter() - t0

@@ -36,10 +36,11 @@ from pathlib import Path
 import numpy as np
 
 import gearjax as gj
-from gearjax.calibrate import Problem, Settings, fit
-from gearjax.cli import calibration_report, lines_report, plot_calibration, spectrum_analysis
+from gearjax.calibrate import Problem, fit
 from gearjax.faults import ToothBreakage, with_breakage
-from gearjax.recording import load_recording
+from gearjax.plots import plot_calibration
+from gearjax.recording import load_recording, spectrum_analysis
+from gearjax.reports import calibration_report, lines_report
 from gearjax.targets import rows_from_report, targets_from_rows
 
 HERE = Path(__file__).resolve().parent
@@ -70,7 +71,8 @@ def main(argv=None):
     ap.add_argument("--damping-prior", type=float, nargs=2, default=(0.065, 0.03), metavar=("MEAN", "SD"),
                     help="Gaussian prior on the mesh damping ratio (SD 0: none)")
     ap.add_argument("--stiffness-prior-sd", type=float, default=0.3,
-                    help="sd of the Gaussian prior on each stiffness ratio to ISO (0: no prior)")
+                    help="sd of the Gaussian prior on each stiffness density, as a fraction of the file's value "
+                    "(0: no prior)")
     ap.add_argument("--out", type=Path, default=HERE / "results")
     args = ap.parse_args(argv)
     if not DATA.exists():
@@ -88,10 +90,12 @@ def main(argv=None):
         reports[f] = rep
     healthy = targets_from_rows(rows, "PHM09 healthy")
     sd = args.stiffness_prior_sd
-    priors = {"stiffness_1": (1.0, sd), "stiffness_2": (1.0, sd)} if sd > 0 else {}
+    K = "stiffness_density_n_per_mm_um"
+    k0 = {f"{K}_{j}": gj.parameters.get(f"{K}_{j}").value(gb, op) for j in (1, 2)}
+    priors = {n: (k, sd * k) for n, k in k0.items()} if sd > 0 else {}
     if args.damping_prior[1] > 0:
-        priors["damping"] = tuple(args.damping_prior)
-    p1 = Problem(gb, healthy, "damping,stiffness,gain", priors=priors)
+        priors["mesh_damping_ratio"] = tuple(args.damping_prior)
+    p1 = Problem(gb, healthy, ("mesh_damping_ratio", *k0, "sensor_gain"), priors=priors)
     res1 = fit(p1, max_iter=args.max_iter)
     rep1 = calibration_report(p1, res1)
     plot_calibration(args.out / "phm09_healthy_fit.png", rep1)
@@ -101,7 +105,7 @@ def main(argv=None):
     r, rep = measured(CHIPPED, load_nm, oil_c, args.uncertainty_db)
     reports[CHIPPED] = rep
     chipped = targets_from_rows([x for x in r if x["sideband"] == 0 or x["stage"] == 2], "PHM09 chipped")
-    p2 = Problem(gb1, chipped, "breakage_2", Settings(settle=0.05, duration=0.3))
+    p2 = Problem(gb1, chipped, "breakage_severity_2", gj.Settings(settle=0.05, duration=0.3))
     res2 = fit(p2, max_iter=args.max_iter)
     rep2 = calibration_report(p2, res2)
     plot_calibration(args.out / "phm09_breakage_fit.png", rep2)
@@ -113,7 +117,7 @@ def main(argv=None):
     (args.out / "phm09_helical.json").write_text(json.dumps(out, indent=1))
     md = [f"# PHM 2009 helical gearbox: calibration ({seconds / 60:.1f} min)", "",
           "Written by `calibration/phm09_helical.py`; model `calibration/configs/phm09_helical.toml` "
-          f"(assumed dimensions). Line uncertainty {args.uncertainty_db} dB; prior sd on the stiffness ratios "
+          f"(assumed dimensions). Line uncertainty {args.uncertainty_db} dB; prior sd on the stiffness densities "
           f"{sd or 'none'}; prior on the damping ratio {args.damping_prior[0]} +- {args.damping_prior[1]}.", ""]
     for title, rp in (("Healthy recordings (30, 40, 50 Hz): harmonics", rep1),
                       ("Chipped 24T pinion (40 Hz): harmonics and stage-2 +-1 sidebands", rep2)):

@@ -23,13 +23,21 @@ import jax
 import numpy as np
 
 import gearjax as gj
-from gearjax.calibrate import Problem, fit
-from gearjax.cli import calibration_report, plot_calibration
+from gearjax.plots import plot_calibration
+from gearjax.reports import calibration_report
 from gearjax.targets import targets_from_rows
 
 HERE = Path(__file__).resolve().parent
-TRUTH = {"damping": 0.065, "stiffness_1": 1.06, "stiffness_2": 0.95, "wear_1": 0.03}
+K = "stiffness_density_n_per_mm_um"
+NAMES = ("mesh_damping_ratio", f"{K}_1", f"{K}_2", "wear_ratio_1")
 SPEEDS = (1485.0, 3590.0)
+
+
+def truth(gb, op) -> dict:
+    """The synthetic truth: damping 0.065, stiffness densities 1.06 and 0.95 times the
+    gearbox's (ISO 6336), 3 % pinion wear on stage 1."""
+    k = [gj.parameters.get(f"{K}_{j}").value(gb, op) for j in (1, 2)]
+    return {"mesh_damping_ratio": 0.065, f"{K}_1": 1.06 * k[0], f"{K}_2": 0.95 * k[1], "wear_ratio_1": 0.03}
 
 
 def main(argv=None):
@@ -39,21 +47,22 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=HERE / "results")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    gb, _ = gj.load_gearbox()
+    gb, op = gj.load_gearbox()
+    TRUTH = truth(gb, op)
     sig = 20 * np.log10(1 + args.noise)
     rows = [{"speed_rpm": sp, "load_nm": 316.0, "oil_temp_c": 60.0, "stage": st, "harmonic": h, "sideband": sb,
              "amplitude": 1.0, "uncertainty_db": sig} for sp in SPEEDS for st in (1, 2) for h in (1, 2, 3)
             for sb in (-1, 0, 1)]
     t0 = targets_from_rows(rows, "synthetic")
-    p = Problem(gb, t0, "damping,stiffness,wear")
+    p = gj.Problem(gb, t0, NAMES)
     a = np.asarray(jax.jit(p.amplitudes)(p.theta_of(TRUTH))[0])
     noisy = a * np.exp(np.random.default_rng(args.seed).normal(0.0, np.log(1 + args.noise), a.size))
     for r, v in zip(rows, noisy):
         r["amplitude"] = float(v)
     (args.out / "synthetic_targets.json").write_text(json.dumps({"targets": rows}, indent=1))
-    p = Problem(gb, dataclasses.replace(t0, amplitude=noisy), "damping,stiffness,wear")
+    p = gj.Problem(gb, dataclasses.replace(t0, amplitude=noisy), NAMES)
     t = time.perf_counter()
-    res = fit(p)
+    res = gj.fit(p)
     seconds = time.perf_counter() - t
     rep = calibration_report(p, res)
     rep.update(truth=TRUTH, seconds=seconds, noise=args.noise, seed=args.seed)

@@ -2,21 +2,27 @@
 
 Importing gearjax enables JAX's float64 mode (`jax_enable_x64`): this is the one place
 the library sets a global flag, because the model is wrong in float32 (rotations grow to
-tens of radians while mesh deflections are micrometres; PHYSICS.md 6).
+tens of radians while mesh deflections are micrometres; docs: "Numerics").
 """
 
 import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from . import parameters as parameters  # noqa: E402
 from .bispectrum import bispectrum as bispectrum  # noqa: E402
 from .bispectrum import modulation_bispectrum as modulation_bispectrum  # noqa: E402
 from .bispectrum import msb_slice as msb_slice  # noqa: E402
+from .calibrate import Problem as Problem  # noqa: E402
+from .calibrate import Result as Result  # noqa: E402
+from .calibrate import fit as fit  # noqa: E402
+from .calibrate import information as information  # noqa: E402
 from .contact import contact_line_lengths as contact_line_lengths  # noqa: E402
 from .contact import flank_segments as flank_segments  # noqa: E402
 from .contact import pair_positions as pair_positions  # noqa: E402
 from .dynamics import friction_model as friction_model  # noqa: E402
 from .dynamics import mean_friction_coefficient as mean_friction_coefficient  # noqa: E402
+from .dynamics import with_mesh_stiffness as with_mesh_stiffness  # noqa: E402
 from .experiments import breakage_sweep as breakage_sweep  # noqa: E402
 from .experiments import wear_sweep as wear_sweep  # noqa: E402
 from .faults import ToothBreakage as ToothBreakage  # noqa: E402
@@ -46,9 +52,13 @@ from .modal import modes as modes  # noqa: E402
 from .recording import Recording as Recording  # noqa: E402
 from .recording import RecordingError as RecordingError  # noqa: E402
 from .recording import load_recording as load_recording  # noqa: E402
+from .recording import spectrum_analysis as spectrum_analysis  # noqa: E402
+from .runtime import pin_workers as pin_workers  # noqa: E402
 from .runtime import use_cpu_cores as use_cpu_cores  # noqa: E402
 from .simulate import Response as Response  # noqa: E402
+from .simulate import Settings as Settings  # noqa: E402
 from .simulate import SimulationError as SimulationError  # noqa: E402
+from .simulate import Status as Status  # noqa: E402
 from .simulate import simulate as simulate  # noqa: E402
 from .spectrum import MeshLines as MeshLines  # noqa: E402
 from .spectrum import amplitude_spectrum as amplitude_spectrum  # noqa: E402
@@ -66,7 +76,6 @@ from .stiffness import MeanStiffness as MeanStiffness  # noqa: E402
 from .stiffness import iso6336_stiffness as iso6336_stiffness  # noqa: E402
 from .stiffness import potential_energy_stiffness_density as potential_energy_stiffness_density  # noqa: E402
 from .sweep import SweepError as SweepError  # noqa: E402
-from .sweep import pin_workers as pin_workers  # noqa: E402
 from .sweep import sweep as sweep  # noqa: E402  (the function; the module is gearjax.sweep in sys.modules)
 from .synchronous import order_lines as order_lines  # noqa: E402
 from .synchronous import order_spectrum as order_spectrum  # noqa: E402

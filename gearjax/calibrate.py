@@ -1,7 +1,9 @@
-"""Gradient-based calibration of the model to measured line amplitudes (issue 6, the fit).
+"""Gradient-based calibration of the model to measured line amplitudes.
 
-Parameters are chosen by name (`PARAMETERS`), each mapped to an unconstrained value so
-that bounds and positivity hold by construction. The loss is the weighted sum of squared
+Parameters are chosen by their registry names (`gearjax.parameters.fittable()`), each
+mapped by its registry transform to an unconstrained value, so that bounds and
+positivity hold by construction; `Problem.filter_spec` gives the leaves they set, for
+`eqx.partition`. The loss is the weighted sum of squared
 dB residuals, `r = (20 log10 A_model - 20 log10 A_measured) / sigma_dB`, optionally with
 Gaussian priors. The default optimiser is Levenberg-Marquardt on the exact Jacobian
 (`jax.jacfwd` through the simulation: with a handful of parameters forward mode costs a
@@ -33,127 +35,44 @@ import dataclasses
 import math
 import warnings
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .faults import with_breakage, with_wear
+from . import parameters
+from ._progress import progress_bar
 from .gearbox import OperatingPoint
-from .simulate import frequencies, simulate
+from .simulate import Settings, frequencies, simulate
 from .spectrum import hann_sidelobe, mesh_lines
 from .targets import Targets
 
-WEAR_MAX = 0.3  # wear ratio bound (fraction of L_CD) of the reparametrisation
 
-
-def _set_damping(gb, x):
-    return eqx.tree_at(lambda g: (g.stages[0].damping_ratio, g.stages[1].damping_ratio), gb, (x, x))
-
-
-def _set_k(j):
-    def f(gb, x):
-        return eqx.tree_at(lambda g: g.stages[j].stiffness_density, gb, gb.stages[j].stiffness_density * x)
-    return f
-
-
-def _set_wear(j):
-    def f(gb, x):
-        return with_wear(gb, x, j + 1)
-    return f
-
-
-def _set_gain(gb, x):
-    return eqx.tree_at(lambda g: g.sensor.gain, gb, gb.sensor.gain * 10.0 ** (x / 20.0))
-
-
-def _logit_wear(v):
-    return math.log(max(v, 1e-6) / (WEAR_MAX - v))
-
-
-BREAKAGE_MAX = 0.95  # breakage severity bound of the reparametrisation
-
-
-def _set_breakage(j):
-    def f(gb, x):
-        br = gb.stages[j].breakage
-        if br is None:
-            raise ValueError(f"breakage_{j + 1} is fitted but stage {j + 1} of the gearbox has no tooth breakage: set "
-                             "breakage = \"MODE:SEVERITY[:pinion|gear[:TOOTH]]\" in its [[stage]] table (the mode, gear "
-                             "and tooth are held; the severity is fitted)")
-        return with_breakage(gb, eqx.tree_at(lambda b: b.severity, br, x), j + 1)
-    return f
-
-
-def _set_bearings(gb, x):
-    return eqx.tree_at(lambda g: tuple(b.stiffness for b in g.bearings), gb, tuple(b.stiffness * x for b in gb.bearings))
-
-
-def _logit_breakage(v):
-    return math.log(max(v, 1e-6) / (BREAKAGE_MAX - v))
-
-
-#: name: (description, unit, to_physical(theta), from_physical(value), apply(gearbox, value))
-PARAMETERS = {
-    "damping": ("mesh damping ratio (both stages)", "-", jnp.exp, math.log, _set_damping),
-    "stiffness_1": ("stage-1 stiffness density / start value", "-", jnp.exp, math.log, _set_k(0)),
-    "stiffness_2": ("stage-2 stiffness density / start value", "-", jnp.exp, math.log, _set_k(1)),
-    "wear_1": ("stage-1 pinion wear ratio delta/L_CD", "-", lambda t: WEAR_MAX * jax.nn.sigmoid(t), _logit_wear,
-               _set_wear(0)),
-    "wear_2": ("stage-2 pinion wear ratio delta/L_CD", "-", lambda t: WEAR_MAX * jax.nn.sigmoid(t), _logit_wear,
-               _set_wear(1)),
-    "breakage_1": ("stage-1 tooth breakage severity", "-", lambda t: BREAKAGE_MAX * jax.nn.sigmoid(t),
-                   _logit_breakage, _set_breakage(0)),
-    "breakage_2": ("stage-2 tooth breakage severity", "-", lambda t: BREAKAGE_MAX * jax.nn.sigmoid(t),
-                   _logit_breakage, _set_breakage(1)),
-    "bearing_stiffness": ("all bearing stiffnesses / start values", "-", jnp.exp, math.log, _set_bearings),
-    "gain_db": ("sensor gain / transfer-path factor", "dB", lambda t: t, float, _set_gain),
-}
-GROUPS = {"stiffness": ("stiffness_1", "stiffness_2"), "wear": ("wear_1",), "breakage": ("breakage_1",),
-          "gain": ("gain_db",), "bearing": ("bearing_stiffness",)}
-
-
-def expand(names) -> tuple:
-    """Parameter names, with groups expanded (`stiffness` = both stages, `wear` = stage 1,
-    `breakage` = stage 1, `gain` = `gain_db`, `bearing` = `bearing_stiffness`)."""
+def fitted_parameters(names) -> tuple:
+    """Validated names of the parameters to fit (a sequence, or a comma-separated string)."""
     if isinstance(names, str):
         names = [n.strip() for n in names.split(",") if n.strip()]
     out = []
     for n in names:
-        for m in GROUPS.get(n, (n,)):
-            if m not in PARAMETERS:
-                raise ValueError(f"unknown parameter {n!r}; choose from {sorted(PARAMETERS) + sorted(GROUPS)}")
-            if m not in out:
-                out.append(m)
+        p = parameters.get(n)
+        if not p.fittable:
+            raise ValueError(f"{n} cannot be fitted ({p.description}): calibration targets fix the operating point, "
+                             f"and shape-setting values are fixed when the gearbox is built; fittable parameters: "
+                             f"{', '.join(parameters.fittable())}")
+        if n not in out:
+            out.append(n)
     if not out:
         raise ValueError("no parameters to fit")
     return tuple(out)
 
 
-def start_values(gearbox, names) -> dict:
-    """Physical start values from the gearbox (stiffness ratios start at 1, gain at 0 dB)."""
-    # a wear ratio or severity of exactly 0 sits where the bounded map has no slope: start at 1 %
-    vals = {"damping": float(gearbox.stages[0].damping_ratio), "stiffness_1": 1.0, "stiffness_2": 1.0,
-            "wear_1": max(float(gearbox.stages[0].wear_depth / gearbox.stages[0].geometry().L_CD), 0.01),
-            "wear_2": max(float(gearbox.stages[1].wear_depth / gearbox.stages[1].geometry().L_CD), 0.01),
-            "bearing_stiffness": 1.0, "gain_db": 0.0}
-    for j in (0, 1):
-        br = gearbox.stages[j].breakage
-        if f"breakage_{j + 1}" in names:
-            PARAMETERS[f"breakage_{j + 1}"][4](gearbox, 0.1)  # raises when the stage has no breakage
-            vals[f"breakage_{j + 1}"] = max(float(br.severity), 0.01)
-    return {n: vals[n] for n in names}
-
-
-@dataclasses.dataclass(frozen=True)
-class Settings:
-    """Simulation per evaluation: `settle` + `duration` seconds at `dt` (defaults: 0.05 s
-    + 0.1 s, which reads the 1x-3x harmonics within 0.06 % of a long run except the
-    stage-2 3x line, benchmarks/README.md)."""
-
-    settle: float = 0.05
-    duration: float = 0.1
-    dt: float = 5e-6
+def start_values(gearbox, op, names) -> dict:
+    """Start values (human units) from the gearbox, raised to each parameter's
+    `start_floor` (a bounded map has no slope at its bound, e.g. a wear ratio of 0)."""
+    out = {}
+    for n in names:
+        p = parameters.get(n)
+        out[n] = max(float(p.value(gearbox, op)), p.start_floor)
+    return out
 
 
 class Problem:
@@ -167,8 +86,8 @@ class Problem:
                  detect_ratio: float = 2.0):
         if not (isinstance(detect_ratio, (int, float)) and math.isfinite(detect_ratio) and detect_ratio >= 1):
             raise ValueError(f"detect_ratio = {detect_ratio!r}: must be a number >= 1")
-        self.gearbox, self.targets, self.names, self.settings = gearbox, targets, expand(names), settings
-        self.start = start_values(gearbox, self.names)
+        self.gearbox, self.targets, self.names, self.settings = gearbox, targets, fitted_parameters(names), settings
+        self._params = tuple(parameters.get(n) for n in self.names)
         self.priors = dict(priors or {})
         for n in self.priors:
             if n not in self.names:
@@ -178,6 +97,7 @@ class Problem:
         self.K = max(1, int(np.abs(t.sideband).max()))
         self.ops = [OperatingPoint.from_human(*row) for row in t.operating_points]
         self._ops = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *self.ops)
+        self.start = start_values(gearbox, self.ops[0], self.names)
         fs = 1.0 / (4.0 * settings.dt)
         for k in range(len(t)):
             f_mesh, _ = frequencies(gearbox, self.ops[t.op_index[k]].speed)
@@ -209,23 +129,30 @@ class Problem:
         return floor
 
     def physical(self, theta) -> dict:
-        return {n: PARAMETERS[n][2](theta[i]) for i, n in enumerate(self.names)}
+        """Human values {name: value} of the unconstrained coordinates `theta`."""
+        return {p.name: p.to_value(theta[i]) for i, p in enumerate(self._params)}
 
     def theta0(self):
-        return jnp.array([PARAMETERS[n][3](self.start[n]) for n in self.names])
+        return jnp.array([p.to_theta(self.start[p.name]) for p in self._params])
 
     def theta_of(self, values: dict):
         """Unconstrained coordinates of physical `values` {name: value} (e.g. `Result.values`)."""
-        return jnp.array([PARAMETERS[n][3](values[n]) for n in self.names])
+        return jnp.array([p.to_theta(values[p.name]) for p in self._params])
+
+    def filter_spec(self):
+        """Boolean pytree over `(gearbox, operating point)`, True at the leaves the fitted
+        parameters set (`gearjax.parameters.filter_spec`), for `eqx.partition`."""
+        return parameters.filter_spec(self.gearbox, self.ops[0], self.names)
 
     def fitted_gearbox(self, result):
         """The gearbox with `result`'s fitted values applied."""
         return self.model(self.theta_of(result.values))
 
     def model(self, theta):
-        gb = self.gearbox
-        for n, v in self.physical(theta).items():
-            gb = PARAMETERS[n][4](gb, v)
+        """The gearbox at the unconstrained coordinates `theta` (traceable)."""
+        gb, op = self.gearbox, self.ops[0]
+        for p, v in zip(self._params, self.physical(theta).values()):
+            gb, op = p.apply(gb, op, v)
         return gb
 
     def amplitudes(self, theta, adjoint: str = "forward"):
@@ -356,17 +283,11 @@ class Result:
     amplitudes: np.ndarray = None
 
 
-#: a parameter counts as determined by the targets when its standard error in the
-#: unconstrained coordinate is below this (0.5: a factor e^0.5 = 1.65 for the log-mapped
-#: parameters; dB for the gain)
-DETERMINED_SE = {"gain_db": 3.0}
-DEFAULT_DETERMINED_SE = 0.5
-
-
 @dataclasses.dataclass
 class Information:
     """Gauss-Newton uncertainty at a point: `std_errors` (physical, by name), `correlation`,
-    `determined` (by name: the unconstrained standard error is under `DETERMINED_SE`),
+    `determined` (by name: the unconstrained standard error is under the parameter's
+    `determined_se`, 0.5 by default: a factor e^0.5 = 1.65 for the log-mapped ones),
     `condition` (of J^T J) and `identifiable` (well conditioned and all determined)."""
 
     std_errors: dict
@@ -392,8 +313,7 @@ def information(problem: Problem, theta=None, J=None) -> Information:
     well = bool(w.min() > 1e-10 * max(w.max(), 1e-300) and cond < 1e10)
     cov_t = V @ np.diag(1.0 / np.maximum(w, 1e-300)) @ V.T
     se_t = np.sqrt(np.maximum(np.diag(cov_t), 0.0))
-    determined = {n: bool(well and se_t[i] < DETERMINED_SE.get(n, DEFAULT_DETERMINED_SE))
-                  for i, n in enumerate(problem.names)}
+    determined = {n: bool(well and se_t[i] < parameters.get(n).determined_se) for i, n in enumerate(problem.names)}
     # delta method to physical values
     d = np.asarray(jax.jacfwd(lambda t: jnp.stack(list(problem.physical(t).values())))(theta))
     cov = d @ cov_t @ d.T
@@ -405,7 +325,7 @@ def information(problem: Problem, theta=None, J=None) -> Information:
 
 def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1e-6, theta0=None,
         learning_rate: float = 0.05, progress: bool = True, starts: int = 1, spread: float = 0.5,
-        seed: int = 0, hold_first=("damping",)) -> Result:
+        seed: int = 0, hold_first=("mesh_damping_ratio", "mesh_damping_ratio_1", "mesh_damping_ratio_2")) -> Result:
     """Fit `problem`. `method`: "lm" (Levenberg-Marquardt on `jax.jacfwd`), "adam" (with an
     exponentially decaying learning rate from `learning_rate`, halved every 50 steps) or
     "lbfgs" (optax, on `jax.value_and_grad`). Stops when the relative loss change falls
@@ -417,7 +337,7 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
     log-mapped parameters); the result is the lowest loss, `Result.starts` lists all. The
     compiled residual and Jacobian are shared by the starts.
 
-    `hold_first` (default `("damping",)`): when these are fitted together with others, each
+    `hold_first` (default: the mesh damping ratios): when these are fitted together with others, each
     start first fits the others with these held at their start values, then all of them
     from there. Why damping: the mesh damping shows in the line amplitudes only through a
     resonance (away from one, below 0.13 dB per e-fold of the damping ratio at 1200-1560
@@ -448,9 +368,9 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
         tag = f" {k + 1}/{starts}" if starts > 1 else ""
         pre_hist, pre_it = [], 0
         if held and free:
-            bar = _bar(progress, max_iter, f"calibrate{tag}, {'+'.join(held)} held")
+            bar = progress_bar(progress, max_iter, f"calibrate{tag}, {'+'.join(held)} held")
             th0, _, _, pre_hist, pre_it = _fit_one(problem, th0, free, method, max_iter, tol, learning_rate, bar)
-        bar = _bar(progress, max_iter, f"calibrate{tag}")
+        bar = progress_bar(progress, max_iter, f"calibrate{tag}")
         th, r, cost, hist, it = _fit_one(problem, th0, every, method, max_iter, tol, learning_rate, bar)
         runs.append((th, r, cost, pre_hist + hist, pre_it + it))
     best = min(range(starts), key=lambda k: runs[k][2] if math.isfinite(runs[k][2]) else math.inf)
@@ -507,7 +427,8 @@ def _fit_one(problem, theta, free, method, max_iter, tol, learning_rate, bar):
             rel = (cost - c_new) / max(cost, 1e-300) if improved else 0.0
             cost = min(cost, c_new) if improved else cost
             history.append(cost)
-            bar(it, cost)
+            bar.update(1)
+            bar.set_postfix(loss=f"{cost:.4g}")
             if not improved or rel < tol:
                 break
         bar.close()
@@ -525,7 +446,8 @@ def _fit_one(problem, theta, free, method, max_iter, tol, learning_rate, bar):
         theta, state, value = step(theta, state, mask, base)
         value = float(value) - const
         history.append(value)
-        bar(it, value)
+        bar.update(1)
+        bar.set_postfix(loss=f"{value:.4g}")
         iterations = it
         if prev is not None and abs(prev - value) < tol * max(abs(prev), 1e-300):
             break
@@ -533,34 +455,3 @@ def _fit_one(problem, theta, free, method, max_iter, tol, learning_rate, bar):
     bar.close()
     r = fns.res(theta)[rows]
     return theta, r, float(0.5 * jnp.sum(r**2)), history, iterations
-
-
-class _NoBar:
-    def __call__(self, it, loss):
-        pass
-
-    def close(self):
-        pass
-
-
-class _Bar:
-    def __init__(self, total, desc):
-        from tqdm import tqdm
-
-        self.pb = tqdm(total=total, desc=desc, leave=False)
-
-    def __call__(self, it, loss):
-        self.pb.update(1)
-        self.pb.set_postfix(loss=f"{loss:.4g}")
-
-    def close(self):
-        self.pb.close()
-
-
-def _bar(progress, total, desc="calibrate"):
-    if not progress:
-        return _NoBar()
-    try:
-        return _Bar(total, desc)
-    except ImportError:
-        return _NoBar()

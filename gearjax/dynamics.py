@@ -400,7 +400,7 @@ def static_equilibrium(model: Model):
 
     from .stiffness import MeanStiffness
 
-    lin = model._replace(gearbox=_with_mean_stiffness(model.gearbox, MeanStiffness()))
+    lin = model._replace(gearbox=with_mesh_stiffness(model.gearbox, MeanStiffness()))
     zeros = jnp.zeros(N_DOF)
 
     def f(q):
@@ -430,7 +430,7 @@ def initial_state(model: Model, n_points: int = 32):
     q0 = static_equilibrium(model)
     if isinstance(model.gearbox.friction, NoFriction):
         return jnp.concatenate([q0, jnp.zeros(N_DOF + 1)])
-    lin = model._replace(gearbox=_with_mean_stiffness(model.gearbox, MeanStiffness()))
+    lin = model._replace(gearbox=with_mesh_stiffness(model.gearbox, MeanStiffness()))
     zeros = jnp.zeros(N_DOF)
     f_fr = jnp.zeros(N_DOF)
     for j in range(2):
@@ -471,7 +471,7 @@ def mean_friction_coefficient(gearbox, op, n_points: int = 64):
 
     model = build_model(gearbox, op)
     q0 = static_equilibrium(model)
-    lin = model._replace(gearbox=_with_mean_stiffness(gearbox, MeanStiffness()))
+    lin = model._replace(gearbox=with_mesh_stiffness(gearbox, MeanStiffness()))
     ehl = XuKahramanEHL()
     sums = []
     for j in range(2):
@@ -497,21 +497,29 @@ def mean_friction_coefficient(gearbox, op, n_points: int = 64):
     return sum(n for n, _ in sums) / sum(d for _, d in sums), per_stage
 
 
-def friction_model(name: str, gearbox, op):
-    """Friction model by name for side-by-side runs (thesis 5.11.2): "none", "constant"
-    (Coulomb with the mean EHL coefficient at `op`, `mean_friction_coefficient`) or "ehl"."""
+def friction_model(name: str, gearbox=None, op=None, *, mu=None, v_eps: float = 0.01):
+    """The friction model called `name` (the one factory of gearjax): "none", "constant"
+    (Coulomb with coefficient `mu`; when `mu` is None, the mean EHL coefficient of
+    `gearbox` at `op`, `mean_friction_coefficient`, as the thesis does in 5.11.2) or
+    "ehl" (`XuKahramanEHL`). `v_eps` (m/s) smooths the sign of the sliding speed."""
     from .friction import ConstantFriction, XuKahramanEHL
 
     if name == "none":
-        return NoFriction()
+        return NoFriction(v_eps=v_eps)
     if name == "constant":
-        return ConstantFriction(mu=float(mean_friction_coefficient(gearbox, op)[0]))
+        if mu is None:
+            if gearbox is None or op is None:
+                raise ValueError("friction 'constant' needs mu, or a gearbox and operating point for the mean EHL value")
+            mu = float(mean_friction_coefficient(gearbox, op)[0])
+        return ConstantFriction(mu=mu, v_eps=v_eps)
     if name == "ehl":
-        return XuKahramanEHL()
-    raise ValueError(f"friction = {name!r} is not known; choose 'none', 'constant' or 'ehl'")
+        return XuKahramanEHL(v_eps=v_eps)
+    raise ValueError(f"friction model = {name!r} is not known; choose 'none', 'constant' or 'ehl'")
 
 
-def _with_mean_stiffness(gearbox, stiffness_model):
+def with_mesh_stiffness(gearbox, stiffness_model):
+    """`gearbox` with its mesh-stiffness model replaced (e.g. `MeanStiffness()` for the
+    linear model)."""
     import equinox as eqx
 
     return eqx.tree_at(lambda g: g.mesh_stiffness, gearbox, stiffness_model)
@@ -519,4 +527,5 @@ def _with_mean_stiffness(gearbox, stiffness_model):
 
 __all__ = ["Model", "Layout", "FORMS", "vector_field_by_stage", "build_model", "build_layout", "generalized_forces", "generalized_forces_by_stage", "vector_field", "total_energy",
            "static_equilibrium", "initial_state", "stage_state", "mesh_forces", "mean_friction_coefficient",
+           "friction_model", "with_mesh_stiffness",
            "N_STATE", "N_DOF"]

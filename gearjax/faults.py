@@ -147,9 +147,6 @@ def mesh_stiffness_curve(stage, n_per_mesh: int = 64, revolutions: float = 1.0):
     return s / g.p_bt, pair, total
 
 
-GEAR_NAMES = {"p1": (0, "pinion"), "g1": (0, "gear"), "p2": (1, "pinion"), "g2": (1, "gear")}
-
-
 def with_wear(gearbox, ratio, stage: int = 1, gear: str = "pinion"):
     """`gearbox` with uniform wear `ratio` = delta / L_CD (thesis Eq 6.1; 0-0.10 in the
     thesis) on the `gear` ("pinion" or "gear") of `stage` (1 or 2). `ratio` may be
@@ -183,25 +180,6 @@ def with_breakage(gearbox, breakage: ToothBreakage | None, stage: int = 1):
     return eqx.tree_at(lambda g: g.stages[stage - 1].breakage, gearbox, breakage, is_leaf=lambda x: x is None)
 
 
-def parse_breakage(text: str) -> tuple[ToothBreakage, int]:
-    """`MODE:SEVERITY[:GEAR[:TOOTH]]` (e.g. `rectangular:0.2`, `slice:0.4:g1:5`), GEAR one
-    of p1, g1, p2, g2 (default p1). **Returns:** `(ToothBreakage, stage)`."""
-    parts = text.split(":")
-    if not 2 <= len(parts) <= 4:
-        raise ValueError(f"breakage {text!r} must read MODE:SEVERITY[:GEAR[:TOOTH]], e.g. rectangular:0.2:p1")
-    mode, sev = parts[0], parts[1]
-    gear = parts[2] if len(parts) > 2 else "p1"
-    if gear not in GEAR_NAMES:
-        raise ValueError(f"breakage gear {gear!r} is not allowed: choose one of {tuple(GEAR_NAMES)}")
-    try:
-        severity = float(sev)
-        tooth = int(parts[3]) if len(parts) > 3 else 0
-    except ValueError:
-        raise ValueError(f"breakage {text!r}: SEVERITY must be a number in [0, 1) and TOOTH an integer") from None
-    stage, which = GEAR_NAMES[gear]
-    return ToothBreakage(severity, mode, which, tooth), stage + 1
-
-
 def sideband_shafts(gear: str | None = None, stage: int = 1) -> tuple:
     """Shafts (indices into `Response.shaft_frequency`) whose sidebands to read for each
     stage: the pinion shafts (0, 1), except that a fault on the gear of `stage` modulates
@@ -209,4 +187,14 @@ def sideband_shafts(gear: str | None = None, stage: int = 1) -> tuple:
     shafts = [0, 1]
     if gear == "gear":
         shafts[stage - 1] = stage
+    return tuple(shafts)
+
+
+def gearbox_sideband_shafts(gearbox) -> tuple:
+    """`sideband_shafts` for the faults of `gearbox`: a tooth breakage on a stage's gear
+    moves that stage's sidebands to the gear's shaft."""
+    shafts = [0, 1]
+    for j, st in enumerate(gearbox.stages):
+        if st.breakage is not None and st.breakage.gear == "gear":
+            shafts[j] = j + 1
     return tuple(shafts)

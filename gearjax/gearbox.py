@@ -27,10 +27,6 @@ DOF_NAMES = (
 TRANSLATION_NAMES = DOF_NAMES[6:]
 
 
-def _concrete_float(x):
-    return V.is_concrete(x) and x is not None
-
-
 class GearStage(eqx.Module):
     """One helical (or spur) gear stage: geometry, masses and mesh parameters.
 
@@ -110,7 +106,7 @@ class GearStage(eqx.Module):
             V.in_range(f"{name}.beta", beta, 0.0, math.radians(45.0), "rad")
             V.in_range(f"{name}.alpha_n", alpha_n, math.radians(10.0), math.radians(35.0), "rad")
             V.positive(f"{name}.stiffness_density", stiffness_density, "N/m^2")
-            V.in_range(f"{name}.damping_ratio", damping_ratio, 0.0, 2.0)
+            V.in_range(f"{name}.damping_ratio", damping_ratio, 0.0, 1.0)
             V.in_range(f"{name}.wear_depth", wear_depth, 0.0, 1.0, "m")
             V.in_range(f"{name}.wear_depth_gear", wear_depth_gear, 0.0, 1.0, "m")
             V.in_range(f"{name}.roughness_wear_gain", roughness_wear_gain, 0.0, 1e3)

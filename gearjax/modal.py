@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .dynamics import N_DOF, _with_mean_stiffness, build_model, generalized_forces, stage_state
+from .dynamics import N_DOF, build_model, generalized_forces, stage_state, with_mesh_stiffness
 from .friction import NoFriction
 from .gearbox import DOF_NAMES
 from .stiffness import MeanStiffness
@@ -44,7 +44,7 @@ class LinearModel(NamedTuple):
 def linearize(gearbox, op) -> LinearModel:
     """Mass, damping and stiffness matrices at the mean mesh stiffness (Eq 5.76)."""
     model = build_model(gearbox, op)
-    lin = model._replace(gearbox=_with_mean_stiffness(gearbox, MeanStiffness()))
+    lin = model._replace(gearbox=with_mesh_stiffness(gearbox, MeanStiffness()))
     zero = jnp.zeros(N_DOF)
 
     def f(q, v):  # the speed-error integral of a small motion from equilibrium is -phi_m
@@ -126,11 +126,3 @@ def frf(lm: LinearModel, frequency_hz, stage: int = 0, output: str = "sensor"):
         x = np.linalg.solve(lm.K - wi**2 * lm.M + 1j * wi * lm.C, force)
         out[i] = -(wi**2) * (c @ x)
     return out
-
-
-def modes_report(gearbox, op) -> dict:
-    """`gearjax modes --json` layout: every mode with its frequency, damping and dominant DOFs."""
-    md = modes(linearize(gearbox, op))
-    return {"modes": [{"frequency_hz": float(md.frequency_hz[k]), "damping_ratio": float(md.damping_ratio[k]),
-                       "dominant_dofs": [{"dof": n, "energy_fraction": e} for n, e in md.dominant(k)]}
-                      for k in range(len(md.frequency_hz))]}

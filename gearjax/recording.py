@@ -391,3 +391,37 @@ def load_recording(path, *, fs: float | None = None, channels=None, names=None, 
     return Recording(data=cols[:, keep].T.copy(), fs=fs, names=tuple(names[i] for i in keep),
                      units=tuple(units[i] for i in keep), tach=tach, ppr=None if ppr is None else int(ppr),
                      source=where, metadata=meta)
+
+
+def spectrum_analysis(rec, channel, teeth, order_ratio, harmonics: int = 3, shaft_hz=None, revs_per_segment=None,
+                      segment_s=None):
+    """Mesh lines of one channel of a `Recording`: in the angle domain when it has a
+    tachometer (speed drift does not smear the lines), else in the time domain at
+    `shaft_hz`. **Returns:** `(MeshLines, mesh_hz, shaft_hz (per stage pinion shaft),
+    (f, amplitude) spectrum for plotting, domain)`."""
+    from .spectrum import mesh_line_amplitudes, welch_spectrum
+    from .synchronous import order_lines, order_spectrum
+
+    teeth = np.asarray(teeth, dtype=float)
+    ratio = np.asarray(order_ratio, dtype=float)
+    x = rec.channel(channel)
+    hs = tuple(range(1, harmonics + 1))
+    if rec.tach is not None:
+        f0 = rec.shaft_speed()
+        angle, a, b = rec.shaft_angle()
+        lines = order_lines(x[a:b], angle, teeth * ratio, ratio, hs, (1,), revs_per_segment=revs_per_segment)
+        o, amp = order_spectrum(x[a:b], angle, revs_per_segment=revs_per_segment)
+        f_plot = np.asarray(o) * f0
+        lines = lines._replace(harmonic_frequency=lines.harmonic_frequency * f0,
+                               sideband_frequency=lines.sideband_frequency * f0)
+        domain = "angle"
+    else:
+        if shaft_hz is None:
+            raise ValueError(f"{rec.source}: no tachometer channel, so the shaft speed is unknown: "
+                             "give --tach-channel and --ppr, or --shaft-hz")
+        f0 = float(shaft_hz)
+        nper = None if segment_s is None else int(round(segment_s * rec.fs))
+        lines = mesh_line_amplitudes(x, rec.fs, teeth * ratio * f0, ratio * f0, hs, (1,), nperseg=nper)
+        f_plot, amp = welch_spectrum(x, rec.fs, nperseg=nper)
+        domain = "time"
+    return lines, teeth * ratio * f0, ratio * f0, (np.asarray(f_plot), np.asarray(amp)), domain

@@ -2,11 +2,8 @@
 
 XLA:CPU sizes its thread pool from the cores the process may run on (its CPU affinity)
 when JAX's CPU runtime starts, at the first JAX computation. With two or more threads it
-runs independent kernels at once. On the 2-core development machine (2026-12-15 runs)
-one core no longer makes forward-mode gradients faster: `jax.jacfwd` of 3 parameters
-over 1.3 simulated seconds took 7.11-7.61 s on two cores and 7.90 s on one; the
-3-parameter calibration fit's iterations took 29.7 s on two cores and 25.5 s on one, and
-its first call compiled 1.7x slower on one core (benchmarks/README.md, "Threads"). The CPU affinity is the way JAX's maintainers
+runs independent kernels at once; whether one core or two is faster for a given job is
+measured in benchmarks/README.md ("Threads"). The CPU affinity is the way JAX's maintainers
 give to limit its threads (jax-ml/jax#1539): `taskset -c 0 python ...` from the shell, or
 `use_cpu_cores` below from Python, before any JAX computation.
 """
@@ -15,7 +12,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["use_cpu_cores"]
+__all__ = ["use_cpu_cores", "pin_workers"]
 
 
 def _runtime_started() -> bool:
@@ -75,3 +72,40 @@ def _pin_worker(core: int):
     if not started:
         _pin_process([core])
     return started, sorted(os.sched_getaffinity(0))
+
+
+def pin_workers(client) -> dict:
+    """Give each Dask worker of `client` its own CPU core, before the workers' first JAX
+    computation (before `warm_up` or `sweep`).
+
+    XLA:CPU sizes each worker's thread pool from the cores the worker process may use, so
+    without this every single-threaded worker still runs XLA on all the cores of its host,
+    and the workers compete. On the 2-core development machine pinning the two workers of
+    a `LocalCluster(n_workers=2, threads_per_worker=1)` made a 64-point wear sweep 1.35x
+    faster (benchmarks/README.md, "Sweep throughput"). Worker i of a host (in
+    address order) gets that host's core i, round robin when there are more workers than
+    cores.
+
+    **Returns:** {worker address: [core]}. **Raises:** `RuntimeError` naming the workers
+    whose JAX runtime has already started (restart them, e.g. `client.restart()`, then
+    call this first).
+    """
+    workers = client.scheduler_info().get("workers", {})
+    if not workers:
+        raise RuntimeError("pin_workers: the client has no workers yet (wait for them, e.g. client.wait_for_workers(n))")
+    avail = client.run(lambda: sorted(os.sched_getaffinity(0)))
+    by_host: dict = {}
+    for addr in sorted(workers):
+        by_host.setdefault(workers[addr].get("host", addr), []).append(addr)
+    out, late = {}, []
+    for addrs in by_host.values():
+        for i, addr in enumerate(addrs):
+            started, now = client.run(_pin_worker, avail[addr][i % len(avail[addr])], workers=[addr])[addr]
+            if started:
+                late.append(addr)
+            out[addr] = now
+    if late:
+        raise RuntimeError(f"pin_workers: the JAX runtime of worker(s) {late} has already started, so their thread "
+                           "pools keep their size; restart them (client.restart()) and call pin_workers before "
+                           "warm_up or sweep")
+    return out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import math
 from typing import ClassVar
 
@@ -12,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _validation as V
+from ._progress import solver_progress_meter
 from .dynamics import FORMS, N_DOF, N_STATE, build_model, initial_state, static_equilibrium
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 
@@ -77,7 +80,41 @@ class RK4Unrolled(diffrax.AbstractSolver):
 
 SOLVERS = {"rk4": RK4, "tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8,
            "kvaerno5": diffrax.Kvaerno5}
-STATUS = {0: "ok", 1: "diverged", 2: "max_steps"}
+class Status(enum.IntEnum):
+    """Outcome of a simulation, `Response.status` (an integer array under `jit` and `vmap`).
+    `Status(code).message` says what happened and what to change."""
+
+    ok = 0
+    diverged = 1
+    max_steps = 2
+
+    @property
+    def message(self) -> str:
+        return _STATUS_MESSAGES[self]
+
+
+_STATUS_MESSAGES = {
+    Status.ok: "finished",
+    Status.diverged: ("diverged (non-finite or unphysically large state): reduce dt (5e-6 s is safe for the thesis "
+                      "gearbox; stability needs dt < 2.8/omega_max), or check stiffness and mass values"),
+    Status.max_steps: ("hit max_steps before its end time: raise max_steps, loosen rtol/atol, or use a fixed step "
+                       "(adaptive=False)"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """How a sweep point or a calibration evaluation is simulated and read: `settle` +
+    `duration` seconds at step `dt` (defaults 0.05 s + 0.1 s at 5 us, which read the 1x-3x
+    harmonics within 0.06 % of a long run except the stage-2 3x line, benchmarks/README.md),
+    the mesh `harmonics` 1..H and sideband orders 1..`sidebands` a sweep records (a
+    calibration reads the lines its targets name)."""
+
+    duration: float = 0.1
+    settle: float = 0.05
+    dt: float = 5e-6
+    harmonics: int = 3
+    sidebands: int = 1
 
 
 class SimulationError(RuntimeError):
@@ -93,7 +130,7 @@ class Response(eqx.Module):
     DOFs (m/s^2), `shaft_angle` (N, 6) absolute angles of the rotating bodies (rad),
     `sensor` (N,) the sensor signal (m/s^2 times the sensor gain), `fs` sample rate (Hz),
     `mesh_frequency` (2,) and `shaft_frequency` (3,) nominal frequencies (Hz: input,
-    intermediate, output shaft), `status` 0 ok / 1 diverged / 2 max_steps.
+    intermediate, output shaft), `status` a `Status` code (0 ok, 1 diverged, 2 max_steps).
     """
 
     t: jnp.ndarray
@@ -213,35 +250,18 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         raise ValueError(f"y0_offset has shape {np.shape(y0_offset)}; it needs shape ({N_STATE},): q (18), v (18), speed-error integral (1)")
     resp = _simulate(gearbox, op, jnp.asarray(y0_offset, dtype=float), n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
                      solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
-                     progress=_progress_meter(progress), init=init, adjoint=adjoint, form=form)
+                     progress=solver_progress_meter(progress), init=init, adjoint=adjoint, form=form)
     if throw:
         if V.is_concrete(resp.status):
-            code = int(resp.status)
-            if code == 1:
-                raise SimulationError(
-                    f"simulation diverged (non-finite or unphysically large state) with solver={solver!r}, dt={dt:g} s: "
-                    "reduce dt (5e-6 s is safe for the thesis gearbox; stability needs dt < 2.8/omega_max), "
-                    "or check stiffness and mass values")
-            if code == 2:
-                raise SimulationError(
-                    f"simulation hit max_steps={max_steps} before t={settle + duration:g} s: raise max_steps, "
-                    "loosen rtol/atol, or use a fixed step (adaptive=False)")
+            code = Status(int(resp.status))
+            if code != Status.ok:
+                raise SimulationError(f"simulation with solver={solver!r}, dt={dt:g} s, max_steps={max_steps} "
+                                      f"to t={settle + duration:g} s {code.message}")
         else:
             resp = eqx.tree_at(lambda r: r.sensor, resp, eqx.error_if(
                 resp.sensor, resp.status != 0,
-                "simulation failed (diverged or max_steps): reduce dt or raise max_steps"))
+                f"simulation failed: it {Status.diverged.message}; or it {Status.max_steps.message}"))
     return resp
-
-
-def _progress_meter(progress: bool):
-    if not progress:
-        return diffrax.NoProgressMeter()
-    try:
-        import tqdm  # noqa: F401
-
-        return diffrax.TqdmProgressMeter(refresh_steps=2000)
-    except ImportError:
-        return diffrax.NoProgressMeter()
 
 
 @eqx.filter_jit
@@ -272,7 +292,7 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     bad = (~jnp.all(jnp.isfinite(ys))) | (jnp.max(jnp.abs(q[:, 6:])) > 1e-3) | (jnp.max(jnp.abs(q[:, :6])) > 10.0)
     bad = bad | ((sol.result != diffrax.RESULTS.successful) & ~max_steps_hit)
     # after max_steps diffrax fills the unreached saves with inf: report max_steps first
-    status = jnp.where(max_steps_hit, 2, jnp.where(bad, 1, 0))
+    status = jnp.where(max_steps_hit, int(Status.max_steps), jnp.where(bad, int(Status.diverged), int(Status.ok)))
     # Replace a failed trajectory by zeros so no NaN leaks out; `status` says it failed.
     ok = status == 0
     q = jnp.where(ok, q, 0.0)
@@ -290,4 +310,4 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
                     mesh_frequency=f_mesh, shaft_frequency=f_shaft, status=status, fs=fs)
 
 
-__all__ = ["simulate", "Response", "SimulationError", "RK4", "RK4Unrolled", "SOLVERS", "frequencies", "N_STATE"]
+__all__ = ["simulate", "Response", "SimulationError", "Status", "Settings", "RK4", "RK4Unrolled", "SOLVERS", "frequencies", "N_STATE"]

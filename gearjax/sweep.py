@@ -1,4 +1,4 @@
-"""Batch sweeps over gearbox parameters and operating conditions (issue 7).
+"""Batch sweeps over gearbox parameters and operating conditions.
 
 `sweep(gearbox, op, grid={...})` (a cartesian grid) or `sweep(gearbox, op, points=[...])`
 (a list of points) simulates every point and reads its mesh lines, in chunks of `chunk`
@@ -6,13 +6,11 @@ points. Each chunk is one `jax.vmap` batch of one compiled function: the functio
 traced once per sweep whatever the number of chunks (the last chunk is padded to the
 chunk size; `Sweep.traces` counts the traces, tested).
 
-Swept parameters (`PARAMETERS`, human units, validated before anything runs):
-`wear_ratio`, `wear_ratio_2` (uniform pinion wear delta/L_CD of stage 1 / 2),
-`breakage`, `breakage_2` (tooth-breakage severity of stage 1 / 2; the gearbox's breakage
-mode, gear and tooth, or a rectangular break of pinion tooth 0 when it has none),
-`speed_rpm`, `load_nm` (output shaft), `oil_temp_c`, `damping` (mesh damping ratio of both
-stages), `stiffness_1`, `stiffness_2` (stiffness density, N/(mm um)), `bearing_stiffness`
-(factor on every bearing stiffness).
+Swept parameters: any that the parameter registry marks as traced
+(`gearjax.parameters.traced()`, `gearjax parameters` on the command line), by its
+registry name and in its unit, validated against its bounds before anything runs; for
+example `wear_ratio_1`, `breakage_severity_1`, `speed_rpm`, `mesh_damping_ratio` (both
+stages), `stiffness_density_n_per_mm_um_2`, `bearing_stiffness_scale`.
 
 Results are an `xarray.Dataset` (`harmonic_amplitude`, `sideband_amplitude`, `rms`,
 `status` ok / diverged / max_steps), with the swept parameters as dimensions (grid) or
@@ -48,90 +46,25 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import math
 import os
 import shutil
 import uuid
 import warnings
 from pathlib import Path
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .faults import ToothBreakage, sideband_shafts, with_breakage, with_wear
-from .simulate import simulate
+from . import parameters
+from ._progress import progress_bar
+from .faults import gearbox_sideband_shafts
+from .simulate import Settings, Status, simulate
 from .spectrum import mesh_lines, rms
-from .stiffness import N_PER_MM_UM
-
-STATUS = ("ok", "diverged", "max_steps")
 
 
 class SweepError(ValueError):
     """A sweep specification or output path is invalid."""
-
-
-def _wear(stage):
-    def f(gb, op, v):
-        return with_wear(gb, v, stage), op
-    return f
-
-
-def _breakage(stage):
-    def f(gb, op, v):
-        br = gb.stages[stage - 1].breakage or ToothBreakage(0.0)
-        return with_breakage(gb, eqx.tree_at(lambda b: b.severity, br, v), stage), op
-    return f
-
-
-def _op(field, scale, offset=0.0):
-    def f(gb, op, v):
-        return gb, eqx.tree_at(lambda o: getattr(o, field), op, v * scale + offset)
-    return f
-
-
-def _damping(gb, op, v):
-    return eqx.tree_at(lambda g: (g.stages[0].damping_ratio, g.stages[1].damping_ratio), gb, (v, v)), op
-
-
-def _stiffness(j):
-    def f(gb, op, v):
-        return eqx.tree_at(lambda g: g.stages[j].stiffness_density, gb, v * N_PER_MM_UM), op
-    return f
-
-
-def _bearings(gb, op, v):
-    return eqx.tree_at(lambda g: tuple(b.stiffness for b in g.bearings), gb,
-                       tuple(b.stiffness * v for b in gb.bearings)), op
-
-
-#: name: (description, unit, allowed (lo, hi, lo_open, hi_open), apply(gearbox, op, value))
-PARAMETERS = {
-    "wear_ratio": ("stage-1 pinion wear delta/L_CD", "-", (0.0, 1.0, False, True), _wear(1)),
-    "wear_ratio_2": ("stage-2 pinion wear delta/L_CD", "-", (0.0, 1.0, False, True), _wear(2)),
-    "breakage": ("stage-1 tooth-breakage severity", "-", (0.0, 1.0, False, True), _breakage(1)),
-    "breakage_2": ("stage-2 tooth-breakage severity", "-", (0.0, 1.0, False, True), _breakage(2)),
-    "speed_rpm": ("input-shaft speed", "rpm", (0.0, 20000.0, True, False), _op("speed", 2 * math.pi / 60)),
-    "load_nm": ("output-shaft load torque", "N m", (0.0, 1e5, False, False), _op("load_torque", 1.0)),
-    "oil_temp_c": ("oil temperature", "degC", (-30.0, 150.0, False, False), _op("oil_temperature", 1.0, 273.15)),
-    "damping": ("mesh damping ratio (both stages)", "-", (0.0, 1.0, True, False), _damping),
-    "stiffness_1": ("stage-1 stiffness density", "N/(mm um)", (0.0, 1e3, True, False), _stiffness(0)),
-    "stiffness_2": ("stage-2 stiffness density", "N/(mm um)", (0.0, 1e3, True, False), _stiffness(1)),
-    "bearing_stiffness": ("factor on all bearing stiffnesses", "-", (0.0, 1e3, True, False), _bearings),
-}
-
-
-@dataclasses.dataclass(frozen=True)
-class Settings:
-    """Per point: `settle` + `duration` seconds at step `dt`, lines `harmonics` (1..H) and
-    sideband orders (1..`sidebands`)."""
-
-    duration: float = 0.1
-    settle: float = 0.05
-    dt: float = 5e-6
-    harmonics: int = 3
-    sidebands: int = 1
 
 
 def memory_per_point(settings: Settings) -> float:
@@ -149,19 +82,26 @@ def default_chunk(settings: Settings, budget_bytes: float = 2**30) -> int:
     return c
 
 
+def _parameter(name) -> parameters.Parameter:
+    try:
+        p = parameters.get(name)
+    except ValueError as e:
+        raise SweepError(str(e)) from None
+    if not p.traced:
+        raise SweepError(f"{name} cannot be swept: it is fixed when the gearbox is built ({p.description}); sweepable "
+                         f"parameters: {', '.join(parameters.traced())}")
+    return p
+
+
 def _check_values(name, values):
-    if name not in PARAMETERS:
-        raise SweepError(f"unknown sweep parameter {name!r}; choose from {sorted(PARAMETERS)}")
+    p = _parameter(name)
     v = np.atleast_1d(np.asarray(values, dtype=float))
     if v.ndim != 1 or v.size == 0:
         raise SweepError(f"{name}: needs at least one value, got {values!r}")
-    lo, hi, lo_open, hi_open = PARAMETERS[name][2]
-    bad = ~np.isfinite(v) | (v < lo) | (v > hi) | ((v == lo) & lo_open) | ((v == hi) & hi_open)
-    if bad.any():
-        unit = PARAMETERS[name][1]
-        raise SweepError(f"{name} = {float(v[bad][0]):g} is not allowed: it must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}"
-                         f"{')' if hi_open else ']'} ({PARAMETERS[name][0]}, {unit})")
-    return v
+    try:
+        return p.check(v)
+    except ValueError as e:
+        raise SweepError(str(e)) from None
 
 
 def parse_range(text: str, name: str = "value") -> np.ndarray:
@@ -192,6 +132,18 @@ def parse_range(text: str, name: str = "value") -> np.ndarray:
     if not vals:
         raise SweepError(f"{name} = {text!r}: empty list")
     return np.array(vals)
+
+
+def parse_grid(items) -> dict:
+    """`{name: values}` from the command line's `NAME=RANGE` strings (`parse_range`)."""
+    grid = {}
+    for text in items:
+        if "=" not in text:
+            raise SweepError(f"--grid {text!r}: needs NAME=RANGE, e.g. wear_ratio_1=0:0.1:11")
+        name, rng = (x.strip() for x in text.split("=", 1))
+        _parameter(name)
+        grid[name] = parse_range(rng, name)
+    return grid
 
 
 @dataclasses.dataclass
@@ -230,14 +182,6 @@ def plan(grid: dict | None = None, points: list | None = None, settings: Setting
     return Plan(names, np.stack([cols[n] for n in names], axis=1), None, settings)
 
 
-def _shafts(gearbox, names):
-    for j, n in ((1, "breakage"), (2, "breakage_2")):
-        br = gearbox.stages[j - 1].breakage
-        if n in names or br is not None:
-            return sideband_shafts(br.gear if br is not None else "pinion", j)
-    return (0, 1)
-
-
 class Runner:
     """The compiled per-chunk function of a sweep: `runner(values (chunk, n_params))` ->
     dict of numpy arrays. `traces` counts how often it was traced."""
@@ -247,14 +191,14 @@ class Runner:
         self.names, self.settings = tuple(names), settings
         s = settings
         hs, sbs = tuple(range(1, s.harmonics + 1)), tuple(range(1, s.sidebands + 1))
-        shafts = _shafts(gearbox, names)
+        shafts = gearbox_sideband_shafts(gearbox)
+        setters = [_parameter(n) for n in self.names]
 
         def one(v):
             g, o = gearbox, op
-            for i, n in enumerate(self.names):
-                g, o = PARAMETERS[n][3](g, o, v[i])
-            # the fused equations of motion: under vmap 19.5 against 22.1 s for the per-stage form
-            # (64 points, chunks of 16, tableau RK4; benchmarks/README.md, "Sweep throughput")
+            for i, p in enumerate(setters):
+                g, o = p.apply(g, o, v[i])
+            # the fused equations of motion, the faster form under vmap (benchmarks/README.md)
             r = simulate(g, o, duration=s.duration, settle=s.settle, dt=s.dt, throw=False, form="fused")
             ml = mesh_lines(r, harmonics=hs, sidebands=sbs, sideband_shafts=shafts)
             return ml.harmonics, ml.sidebands, rms(r.sensor), r.status
@@ -311,57 +255,15 @@ def warm_up(client, gearbox, op, names, settings: Settings = Settings(), chunk: 
     once per gearbox, parameter names, settings and chunk size; later sweeps reuse it)."""
     chunk = default_chunk(settings) if chunk is None else int(chunk)
     names = tuple(names)
-    for n in names:
-        if n not in PARAMETERS:
-            raise SweepError(f"unknown sweep parameter {n!r}; choose from {sorted(PARAMETERS)}")
     key = _runner_key(gearbox, op, names, settings, chunk)
-    lo = np.array([PARAMETERS[n][2][0] + (1e-3 if PARAMETERS[n][2][2] else 0.0) for n in names])
-    values = np.repeat(lo[None, :], chunk, axis=0)
+    start = np.array([float(_parameter(n).value(gearbox, op)) for n in names])  # any valid value compiles it
+    values = np.repeat(start[None, :], chunk, axis=0)
 
     def job(dask_worker=None):
         _remote_chunk(key, gearbox, op, names, settings, values)
         return True
 
     return client.run(job)
-
-
-def pin_workers(client) -> dict:
-    """Give each Dask worker of `client` its own CPU core, before the workers' first JAX
-    computation (before `warm_up` or `sweep`).
-
-    XLA:CPU sizes each worker's thread pool from the cores the worker process may use, so
-    without this every single-threaded worker still runs XLA on all the cores of its host,
-    and the workers compete. On the 2-core development machine pinning the two workers of
-    a `LocalCluster(n_workers=2, threads_per_worker=1)` made a 64-point wear sweep 1.35x
-    faster (7.12 against 9.60 s, benchmarks/sweep_throughput.py). Worker i of a host (in
-    address order) gets that host's core i, round robin when there are more workers than
-    cores.
-
-    **Returns:** {worker address: [core]}. **Raises:** `RuntimeError` naming the workers
-    whose JAX runtime has already started (restart them, e.g. `client.restart()`, then
-    call this first).
-    """
-    from .runtime import _pin_worker
-
-    workers = client.scheduler_info().get("workers", {})
-    if not workers:
-        raise SweepError("pin_workers: the client has no workers yet (wait for them, e.g. client.wait_for_workers(n))")
-    avail = client.run(lambda: sorted(os.sched_getaffinity(0)))
-    by_host: dict = {}
-    for addr in sorted(workers):
-        by_host.setdefault(workers[addr].get("host", addr), []).append(addr)
-    out, late = {}, []
-    for addrs in by_host.values():
-        for i, addr in enumerate(addrs):
-            started, now = client.run(_pin_worker, avail[addr][i % len(avail[addr])], workers=[addr])[addr]
-            if started:
-                late.append(addr)
-            out[addr] = now
-    if late:
-        raise RuntimeError(f"pin_workers: the JAX runtime of worker(s) {late} has already started, so their thread "
-                           "pools keep their size; restart them (client.restart()) and call pin_workers before "
-                           "warm_up or sweep")
-    return out
 
 
 def _atomic_savez(path: Path, **arrays):
@@ -431,7 +333,7 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
             _atomic_savez(parts / f"chunk_{k:06d}.npz", **res)
         results[k] = res
 
-    bar = _progress(progress, n_chunks, len(results))
+    bar = progress_bar(progress, n_chunks, "sweep chunks", initial=len(results))
     try:
         if client is not None:
             from distributed import as_completed
@@ -477,23 +379,6 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
     return ds
 
 
-def _progress(progress, total, initial):
-    try:
-        if not progress:
-            raise ImportError
-        from tqdm import tqdm
-
-        return tqdm(total=total, initial=initial, desc="sweep chunks", leave=False)
-    except ImportError:
-        class _No:
-            def update(self, n):
-                pass
-
-            def close(self):
-                pass
-        return _No()
-
-
 def _dataset(p: Plan, results, n_chunks, chunk, gearbox_file):
     import xarray as xr
 
@@ -515,13 +400,13 @@ def _dataset(p: Plan, results, n_chunks, chunk, gearbox_file):
         coords.update({n: ("point", p.values[:, i]) for i, n in enumerate(p.names)})
     data = {n: (dims + extra[n], cat[n].reshape(shape + cat[n].shape[1:])) for n in cat}
     ds = xr.Dataset(data, coords=coords)
-    units = {n: PARAMETERS[n][1] for n in p.names}
     for n in p.names:
-        ds[n].attrs.update(units=units[n], long_name=PARAMETERS[n][0])
+        ds[n].attrs.update(units=parameters.get(n).unit, long_name=parameters.get(n).description)
     ds["harmonic_amplitude"].attrs.update(units="m/s^2 (sensor units)", long_name="mesh-harmonic amplitude")
     ds["sideband_amplitude"].attrs.update(units="m/s^2 (sensor units)", long_name="sideband amplitude i f_m -+ k f_r")
     ds["rms"].attrs.update(units="m/s^2 (sensor units)", long_name="RMS of the sensor signal")
-    ds["status"].attrs.update(long_name="simulation status", flag_values=[0, 1, 2], flag_meanings=" ".join(STATUS))
+    ds["status"].attrs.update(long_name="simulation status", flag_values=[int(c) for c in Status],
+                                flag_meanings=" ".join(c.name for c in Status))
     text = "embedded default (thesis gearbox)"
     if gearbox_file is not None:
         text = Path(gearbox_file).read_text()

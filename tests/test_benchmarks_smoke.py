@@ -70,7 +70,7 @@ def test_sweep_throughput_quick(tmp_path):
 @pytest.mark.slow
 def test_calibration_time_quick(tmp_path):
     out = load("calibration_time").main(["--quick", "--json", str(tmp_path / "c.json")])
-    assert out["iterations"] >= 1 and out["fit_s"] > 0 and set(out["values"]) == {"damping", "stiffness_1", "wear_1"}
+    assert out["iterations"] >= 1 and out["fit_s"] > 0 and set(out["values"]) == {"mesh_damping_ratio", "stiffness_density_n_per_mm_um_1", "wear_ratio_1"}
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Calibration (issue 6, the fit): synthetic recovery, Jacobian vs finite differences, errors."""
+"""Calibration: synthetic recovery, Jacobian vs finite differences, errors."""
 
 import dataclasses
 
@@ -7,10 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gearjax.calibrate import PARAMETERS, Problem, _fit_one, _NoBar, expand, fit, information
+import gearjax as gj
+from gearjax._progress import progress_bar
+from gearjax.calibrate import Problem, _fit_one, fit, fitted_parameters, information
 from gearjax.targets import targets_from_rows
 
-TRUTH = {"damping": 0.065, "stiffness_1": 1.06, "stiffness_2": 0.95, "wear_1": 0.03}
+D, W = "mesh_damping_ratio", "wear_ratio_1"
+K1, K2 = "stiffness_density_n_per_mm_um_1", "stiffness_density_n_per_mm_um_2"
+K0 = [gj.parameters.get(k).value(*gj.load_gearbox()) for k in (K1, K2)]  # the thesis gearbox's (ISO 6336)
+TRUTH = {D: 0.065, K1: 1.06 * K0[0], K2: 0.95 * K0[1], W: 0.03}
+ALL = ",".join(TRUTH)
 SIGMA_DB = 20 * np.log10(1.03)  # 3 % multiplicative noise
 
 
@@ -31,11 +37,11 @@ def synthetic(thesis):
     """Targets made by the model at TRUTH, with 3 % multiplicative noise (fixed seed)."""
     gb, _ = thesis
     t0 = table(sidebands=(-1, 0, 1), speeds=SPEEDS)
-    p = Problem(gb, t0, "damping,stiffness,wear")
-    th = jnp.array([PARAMETERS[n][3](TRUTH[n]) for n in p.names])
+    p = Problem(gb, t0, ALL)
+    th = p.theta_of(TRUTH)
     a = np.asarray(jax.jit(p.amplitudes)(th)[0])
     noise = np.exp(np.random.default_rng(0).normal(0.0, np.log(1.03), a.size))
-    return Problem(gb, dataclasses.replace(t0, amplitude=a * noise), "damping,stiffness,wear")
+    return Problem(gb, dataclasses.replace(t0, amplitude=a * noise), ALL)
 
 
 @pytest.mark.slow
@@ -57,10 +63,10 @@ def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     assert np.mean(synthetic.upper[sb]) > 0.9
     res = fit(synthetic, progress=False, max_iter=25)
     v, se = res.values, res.std_errors
-    assert abs(v["damping"] / TRUTH["damping"] - 1) < 0.10
-    assert abs(v["stiffness_1"] / TRUTH["stiffness_1"] - 1) < 0.05
-    assert abs(v["stiffness_2"] / TRUTH["stiffness_2"] - 1) < 0.05
-    assert abs(v["wear_1"] - TRUTH["wear_1"]) < 0.005  # fraction of L_CD
+    assert abs(v[D] / TRUTH[D] - 1) < 0.10
+    assert abs(v[K1] / TRUTH[K1] - 1) < 0.05
+    assert abs(v[K2] / TRUTH[K2] - 1) < 0.05
+    assert abs(v[W] - TRUTH[W]) < 0.005  # fraction of L_CD
     for n in TRUTH:  # the reported standard errors cover the truth (2 sigma)
         assert abs(v[n] - TRUTH[n]) <= 2 * se[n], (n, v[n], se[n])
     assert res.identifiable
@@ -77,11 +83,11 @@ def test_damping_needs_a_resonance(thesis):
     information matrix at the truth leaves damping undetermined (standard error over a
     factor 1.65) while stiffness and wear are determined, and `information` says so."""
     gb, _ = thesis
-    p = Problem(gb, table(speeds=(1485.0, 1200.0)), "damping,stiffness,wear")
+    p = Problem(gb, table(speeds=(1485.0, 1200.0)), ALL)
     info = information(p, p.theta_of(TRUTH))
-    assert info.undetermined() == ["damping"] and not info.identifiable
-    assert info.std_errors["damping"] > TRUTH["damping"]
-    assert info.std_errors["wear_1"] < 0.002 and info.std_errors["stiffness_1"] < 0.03
+    assert info.undetermined() == [D] and not info.identifiable
+    assert info.std_errors[D] > TRUTH[D]
+    assert info.std_errors[W] < 0.002 and info.std_errors[K1] < 0.03 * K0[0]  # 0.03 of the ISO value
 
 
 @pytest.mark.slow
@@ -99,20 +105,26 @@ def test_jacobian_matches_finite_differences(synthetic):
 def test_calibration_input_errors(thesis):
     gb, _ = thesis
     with pytest.raises(ValueError, match="unknown parameter 'spring'"):
-        expand("damping,spring")
-    assert expand("stiffness,wear") == ("stiffness_1", "stiffness_2", "wear_1")
+        fitted_parameters(f"{D},spring")
+    with pytest.raises(ValueError, match="speed_rpm cannot be fitted"):
+        fitted_parameters("speed_rpm")
+    assert fitted_parameters(f"{K1}, {K2},{W},{K1}") == (K1, K2, W)
     with pytest.raises(ValueError, match="harmonic 20 of stage 1 at .* is above the simulation's Nyquist"):
-        Problem(gb, table(harmonics=(20,)), "damping")
-    with pytest.raises(ValueError, match="prior on 'wear_1', which is not fitted"):
-        Problem(gb, table(), "damping", priors={"wear_1": (0.0, 0.01)})
+        Problem(gb, table(harmonics=(20,)), D)
+    with pytest.raises(ValueError, match="prior on 'wear_ratio_1', which is not fitted"):
+        Problem(gb, table(), D, priors={W: (0.0, 0.01)})
     with pytest.raises(ValueError, match="method = 'sgd' is not known"):
-        fit(Problem(gb, table(), "damping"), method="sgd")
+        fit(Problem(gb, table(), D), method="sgd")
     with pytest.raises(ValueError, match="starts = 0: must be an integer >= 1"):
-        fit(Problem(gb, table(), "damping"), starts=0)
-    with pytest.raises(ValueError, match="breakage_1 is fitted but stage 1 of the gearbox has no tooth breakage"):
-        Problem(gb, table(), "damping,breakage")
+        fit(Problem(gb, table(), D), starts=0)
     with pytest.raises(ValueError, match="detect_ratio = 0.5"):
-        Problem(gb, table(), "damping", detect_ratio=0.5)
+        Problem(gb, table(), D, detect_ratio=0.5)
+    # a breakage severity on a healthy stage means the gearbox file's default breakage
+    # (rectangular, pinion, tooth 0), in a fit as in a sweep; its fit starts at 1 %
+    p = Problem(gb, table(), "breakage_severity_1")
+    br = p.model(p.theta0()).stages[0].breakage
+    assert (br.mode, br.gear, br.tooth) == ("rectangular", "pinion", 0)
+    assert float(br.severity) == pytest.approx(0.01)
 
 
 def test_non_detections_are_one_sided(thesis):
@@ -131,7 +143,7 @@ def test_non_detections_are_one_sided(thesis):
         def amplitudes(self, theta, adjoint="forward"):
             return jnp.asarray(self.model_a), jnp.asarray(False)
 
-    p = Fixed(gb, t, "damping", detect_ratio=2.0)
+    p = Fixed(gb, t, D, detect_ratio=2.0)
     assert list(p.upper) == [False, True] and p.bound[1] == pytest.approx(0.02)
     p.model_a = [2.0, 0.01]  # the undetected line under its bound: no residual
     assert np.allclose(p.residuals(p.theta0()), [20 * np.log10(2.0), 0.0])
@@ -143,9 +155,9 @@ def test_non_detections_are_one_sided(thesis):
 def test_multistart_keeps_the_best(thesis):
     gb, _ = thesis
     t0 = table(speeds=(1485.0,), harmonics=(1,))
-    p = Problem(gb, t0, "damping")
+    p = Problem(gb, t0, D)
     a = np.asarray(jax.jit(p.amplitudes)(jnp.array([np.log(0.065)]))[0])
-    p = Problem(gb, dataclasses.replace(t0, amplitude=a), "damping")
+    p = Problem(gb, dataclasses.replace(t0, amplitude=a), D)
     res = fit(p, starts=3, max_iter=3, progress=False, spread=0.5)
     assert len(res.starts) == 3 and res.loss == min(res.starts)
     assert "best of 3 starts" in res.message
@@ -158,13 +170,13 @@ def test_optax_methods_lower_the_loss(thesis, method):
     towards targets made at 0.065, one speed, 1x-3x harmonics of both stages."""
     gb, _ = thesis
     t0 = table(speeds=(1485.0,))
-    p = Problem(gb, t0, "damping")
+    p = Problem(gb, t0, D)
     a = np.asarray(jax.jit(p.amplitudes)(jnp.array([np.log(0.065)]))[0])
-    p = Problem(gb, dataclasses.replace(t0, amplitude=a), "damping")
+    p = Problem(gb, dataclasses.replace(t0, amplitude=a), D)
     res = fit(p, method=method, max_iter=2, learning_rate=0.1, progress=False)
     assert len(res.history) >= 2 and all(np.isfinite(res.history))
     assert res.loss < res.history[0]
-    assert abs(res.values["damping"] - 0.065) < abs(0.05 - 0.065)
+    assert abs(res.values[D] - 0.065) < abs(0.05 - 0.065)
 
 
 @pytest.mark.slow
@@ -178,19 +190,19 @@ def test_cli_calibrate(tmp_path, capsys):
     f.write_text("speed_rpm,load_nm,oil_temp_c,stage,harmonic,sideband,amplitude,uncertainty_db\n"
                  "1485,316,60,1,1,0,3.0,0.5\n1485,316,60,1,2,0,1.1,0.5\n1485,316,60,2,1,0,0.37,0.5\n")
     out, png = tmp_path / "r.json", tmp_path / "r.png"
-    main(["calibrate", "--targets", str(f), "--fit", "damping,gain", "--max-iter", "1", "--duration", "0.01",
+    main(["calibrate", "--targets", str(f), "--fit", f"{D},sensor_gain", "--max-iter", "1", "--duration", "0.01",
           "--settle", "0.005", "--json", str(out), "--plot", str(png), "--no-progress"])
     text = capsys.readouterr().out
-    assert "gain_db" in text and "resid dB" in text
+    assert "sensor_gain" in text and "resid dB" in text
     rep = json.loads(out.read_text())
-    assert set(rep["parameters"]) == {"damping", "gain_db"} and len(rep["targets"]) == 3
+    assert set(rep["parameters"]) == {D, "sensor_gain"} and len(rep["targets"]) == 3
     assert all(r["fitted"] > 0 for r in rep["targets"])
     assert png.stat().st_size > 10000
     with pytest.raises(SystemExit, match="unknown parameter 'spring'"):
         main(["calibrate", "--targets", str(f), "--fit", "spring"])
     f.write_text("speed_rpm,stage\n1485,1\n")
     with pytest.raises(SystemExit, match="CSV header lacks"):
-        main(["calibrate", "--targets", str(f), "--fit", "damping"])
+        main(["calibrate", "--targets", str(f), "--fit", D])
 
 
 def _log_linear_problem(gb, names, priors=None):
@@ -214,14 +226,14 @@ def _log_linear_problem(gb, names, priors=None):
 
 @pytest.mark.parametrize("method", ["lm", "adam", "lbfgs"])
 def test_held_stage_is_the_fit_of_the_free_parameters(thesis, method):
-    """`fit(hold_first=("damping",))` first fits the others with damping held at its start
+    """`fit(hold_first=...)` (the mesh damping ratios) first fits the others with damping held at its start
     value: that stage equals the fit of a problem of the others alone (same iterates and
     losses; the held parameter's prior is a constant there and is left out), and damping is
     unchanged by it. It runs on the full problem's compiled functions."""
     gb, _ = thesis
-    priors = {"damping": (0.06, 0.01), "stiffness_1": (1.0, 0.2)}
-    full = _log_linear_problem(gb, "damping,stiffness_1", priors)
-    alone = _log_linear_problem(gb, "stiffness_1", {"stiffness_1": priors["stiffness_1"]})
+    priors = {D: (0.06, 0.01), K1: (K0[0], 0.2 * K0[0])}
+    full = _log_linear_problem(gb, f"{D},{K1}", priors)
+    alone = _log_linear_problem(gb, K1, {K1: priors[K1]})
     kw = {"method": method, "max_iter": 6, "learning_rate": 0.05, "progress": False}
     r_full = fit(full, **kw)
     r_alone = fit(alone, **kw)
@@ -231,6 +243,6 @@ def test_held_stage_is_the_fit_of_the_free_parameters(thesis, method):
     assert r_full.history[-1] <= r_full.history[n - 1]  # the joint stage goes on from the held one
     # a start of the joint stage is the held stage's end: damping moves only there
     th = full.theta0()
-    th_held = _fit_one(full, th, [1], method, 6, 1e-6, 0.05, _NoBar())[0]
+    th_held = _fit_one(full, th, [1], method, 6, 1e-6, 0.05, progress_bar(False, 6, ""))[0]
     assert float(th_held[0]) == float(th[0])
     assert float(th_held[1]) == pytest.approx(float(alone.theta_of(r_alone.values)[0]), rel=1e-9)

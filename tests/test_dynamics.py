@@ -160,7 +160,7 @@ def test_simulate_divergence_raises(thesis):
 
 def test_simulate_max_steps_raises(thesis):
     gb, op = thesis
-    with pytest.raises(gj.SimulationError, match="max_steps=50 before"):
+    with pytest.raises(gj.SimulationError, match="max_steps=50 to t=.*hit max_steps"):
         gj.simulate(gb, op, duration=0.01, settle=0.0, dt=2e-5, fs=5e3, max_steps=50)
 
 

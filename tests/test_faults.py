@@ -20,7 +20,6 @@ from gearjax.faults import (
     breakage_keep,
     effective_roughness,
     mesh_stiffness_curve,
-    parse_breakage,
     tooth_in_mesh,
     with_breakage,
     with_wear,
@@ -103,12 +102,6 @@ def test_breakage_validation():
         ToothBreakage(0.2, gear="wheel")
     with pytest.raises(ValueError, match="breakage severity = 1.2 is out of range"):
         ToothBreakage(1.2)
-    with pytest.raises(ValueError, match="GEAR .* p1, g1, p2, g2|breakage gear 'x3'"):
-        parse_breakage("slice:0.2:x3")
-    with pytest.raises(ValueError, match="must read MODE:SEVERITY"):
-        parse_breakage("slice")
-    br, stage = parse_breakage("slice:0.4:g2:5")
-    assert (br.mode, float(br.severity), br.gear, br.tooth, stage) == ("slice", 0.4, "gear", 5, 2)
 
 
 def test_breakage_severity_checked_under_jit(thesis):
@@ -174,7 +167,7 @@ def test_constant_friction_is_the_mean_of_ehl(thesis):
     assert 0.02 < float(m1) < 0.057 and 0.02 < float(m2) < 0.085 and float(m1) < float(m2)
     assert min(float(m1), float(m2)) < float(mu) < max(float(m1), float(m2))
     assert isinstance(friction_model("none", gb, op), gj.NoFriction)
-    with pytest.raises(ValueError, match="friction = 'dry' is not known"):
+    with pytest.raises(ValueError, match="friction model = 'dry' is not known"):
         friction_model("dry", gb, op)
 
 
@@ -323,8 +316,8 @@ def test_breakage_trends(thesis, mode):
 
 @pytest.mark.slow
 def test_cli_simulate_with_faults(capsys):
-    main(["simulate", "--json", "--duration", "0.4", "--settle", "0.1", "--no-progress", "--wear-ratio", "0.04",
-          "--wear-gear", "gear", "--breakage", "rectangular:0.4:g1", "--friction", "constant"])
+    main(["simulate", "--json", "--duration", "0.4", "--settle", "0.1", "--no-progress", "--set", "wear_ratio_gear_1=0.04",
+          "--set", "breakage_severity_1=0.4", "--set", "breakage_gear_1=gear", "--friction", "constant"])
     cap = capsys.readouterr()
     rep = json.loads(cap.out)
     assert "constant friction mu = 0.05" in cap.err
@@ -339,17 +332,18 @@ def test_gearbox_file_fault_keys(tmp_path):
     text = default_gearbox_path().read_text()
     i = text.index("[[stage]]")
     j = text.index("\n", i)
-    faulty = text[:j] + '\nbreakage = "slice:0.4:gear:3"\nwear_depth_gear_um = 150.0\nroughness_wear_gain = 4.0' + text[j:]
+    faulty = text[:j] + ('\nbreakage_severity = 0.4\nbreakage_mode = "slice"\nbreakage_gear = "gear"\nbreakage_tooth = 3'
+                         '\nwear_ratio_gear = 0.06\nroughness_wear_gain = 4.0') + text[j:]
     p = tmp_path / "faulty.toml"
     p.write_text(faulty)
     gb, _ = gj.load_gearbox(p)
     st = gb.stages[0]
     assert (st.breakage.mode, float(st.breakage.severity), st.breakage.gear, st.breakage.tooth) == ("slice", 0.4, "gear", 3)
-    assert float(st.wear_depth_gear) == pytest.approx(150e-6) and float(st.roughness_wear_gain) == 4.0
+    assert float(st.wear_depth_gear) == pytest.approx(0.06 * float(st.geometry().L_CD)) and float(st.roughness_wear_gain) == 4.0
     assert gb.stages[1].breakage is None
-    p.write_text(faulty.replace("slice:0.4:gear:3", "slice:0.4:g1"))
-    with pytest.raises(GearboxFileError, match="the gear must be 'pinion' or 'gear'"):
+    p.write_text(faulty.replace('breakage_gear = "gear"', 'breakage_gear = "g1"'))
+    with pytest.raises(GearboxFileError, match="breakage gear = 'g1' is not allowed"):
         gj.load_gearbox(p)
-    p.write_text(faulty.replace("slice:0.4:gear:3", "chip:0.4"))
+    p.write_text(faulty.replace('"slice"', '"chip"'))
     with pytest.raises(GearboxFileError, match="breakage mode = 'chip' is not known"):
         gj.load_gearbox(p)

@@ -40,12 +40,12 @@ def edited(tmp_path, old, new):
     ("face_width_mm = 25.0", "", r"missing key 'face_width_mm' in \[stage 1\]"),
     ("face_width_mm = 25.0", 'face_width_mm = "25 mm"', r"face_width_mm = '25 mm' is invalid: expected a finite number"),
     ("face_width_mm = 25.0", "face_width_mm = -25.0", r"face_width_mm = -25.0 is invalid: expected a number > 0"),
-    ("poisson_ratio = 0.3", "poisson_ratio = 0.7", r"stage 1.poisson_ratio = 0.7 is out of range"),
+    ("poisson_ratio = 0.3", "poisson_ratio = 0.7", r"\[stage 1\] poisson_ratio = 0.7 is not allowed: it must lie in \[0, 0.5\)"),
     ('pinion_hand = "LH"', 'pinion_hand = "left"', r"pinion_hand = 'left' is invalid: expected 'LH' or 'RH'"),
     ("profile_shift_pinion = 0.154", "profile_shift_pinion = 0.0", r"stage 2: interference"),
     ("[load]\n", "[lod]\n", r"unknown top-level key 'lod'"),
     ("inertia_kgm2 = 0.129", "inertia_kgm2 = 0.0", r"\[motor\] inertia_kgm2 = 0.0 is invalid"),
-    ('model = "ehl"', 'model = "magic"', r"\[friction\] model = 'magic' is not known"),
+    ('model = "ehl"', 'model = "magic"', r"\[friction\] friction model = 'magic' is not known"),
     ("weights = { y_p1 = 1.0 }", "weights = { q_p1 = 1.0 }", r"\[sensor\] weights"),
     ("speed_rpm = 1485.0", "speed_rpm = 0.0", r"\[operating_point\] speed_rpm = 0.0 is invalid"),
 ])
@@ -89,7 +89,7 @@ def test_cli_bad_config_message(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_cli_simulate_json(capsys):
-    main(["simulate", "--json", "--duration", "0.05", "--settle", "0.02", "--no-progress", "--wear-ratio", "0.02"])
+    main(["simulate", "--json", "--duration", "0.05", "--settle", "0.02", "--no-progress", "--set", "wear_ratio_1=0.02"])
     cap = capsys.readouterr()
     rep = json.loads(cap.out)
     assert rep["operating_point"] == {"speed_rpm": pytest.approx(1485.0), "load_nm": 316.0, "oil_temp_c": pytest.approx(60.0)}
@@ -108,5 +108,7 @@ def test_cli_simulate_json(capsys):
 def test_cli_simulate_bad_input():
     with pytest.raises(SystemExit, match="speed_rpm = -3"):
         main(["simulate", "--speed-rpm", "-3"])
-    with pytest.raises(SystemExit, match="wear ratio = 1.5 is out of range"):
-        main(["simulate", "--wear-ratio", "1.5"])
+    with pytest.raises(SystemExit, match=r"wear_ratio = 1.5 is not allowed: it must lie in \[0, 1\)"):
+        main(["simulate", "--set", "wear_ratio_1=1.5"])
+    with pytest.raises(SystemExit, match="unknown parameter 'wear'"):
+        main(["simulate", "--set", "wear=0.1"])

@@ -30,7 +30,7 @@ def test_cli_cores_errors_name_the_option(capsys, tmp_path):
     from gearjax.cli import main
 
     with pytest.raises(SystemExit):
-        main(["calibrate", "--targets", str(tmp_path / "none.csv"), "--fit", "damping", "--cores", "0"])
+        main(["calibrate", "--targets", str(tmp_path / "none.csv"), "--fit", "mesh_damping_ratio", "--cores", "0"])
     assert "--cores: cores = 0" in capsys.readouterr().err
 
 

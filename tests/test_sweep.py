@@ -1,4 +1,4 @@
-"""Sweeps (issue 7): vmap against a loop, no retracing, failed points, resume after a kill,
+"""Sweeps: vmap against a loop, no retracing, failed points, resume after a kill,
 Dask against local, errors, the CLI."""
 
 import importlib.util
@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax.sweep import Runner, Settings, SweepError, parse_range, pin_workers, sweep
+from gearjax.runtime import pin_workers
+from gearjax.simulate import Settings
+from gearjax.sweep import Runner, SweepError, parse_range, sweep
 
 xr = pytest.importorskip("xarray")
 S = Settings(duration=0.02, settle=0.01)  # short runs: the sweep machinery, not the physics, is under test
@@ -21,22 +23,22 @@ S = Settings(duration=0.02, settle=0.01)  # short runs: the sweep machinery, not
 
 def test_vmap_sweep_equals_a_loop_and_traces_once(thesis):
     gb, op = thesis
-    grid = {"wear_ratio": [0.0, 0.06], "speed_rpm": [1200.0, 1485.0]}
+    grid = {"wear_ratio_1": [0.0, 0.06], "speed_rpm": [1200.0, 1485.0]}
     run = Runner(gb, op, tuple(grid), S)
     ds = sweep(gb, op, grid=grid, settings=S, chunk=3, runner=run, progress=False)  # 2 chunks, the last padded
     assert run.traces == 1
-    assert ds.harmonic_amplitude.dims == ("wear_ratio", "speed_rpm", "stage", "harmonic")
-    for w in grid["wear_ratio"]:
+    assert ds.harmonic_amplitude.dims == ("wear_ratio_1", "speed_rpm", "stage", "harmonic")
+    for w in grid["wear_ratio_1"]:
         for sp in grid["speed_rpm"]:
             r = gj.simulate(gj.with_wear(gb, w), gj.OperatingPoint.from_human(sp, 316.0, 60.0), duration=S.duration,
                             settle=S.settle, dt=S.dt)
             ml = gj.mesh_lines(r)
-            got = ds.sel(wear_ratio=w, speed_rpm=sp)
+            got = ds.sel(wear_ratio_1=w, speed_rpm=sp)
             np.testing.assert_allclose(got.harmonic_amplitude.values, np.asarray(ml.harmonics), rtol=1e-9)
             np.testing.assert_allclose(got.sideband_amplitude.values, np.asarray(ml.sidebands), rtol=1e-9)
             np.testing.assert_allclose(float(got.rms), float(gj.rms(r.sensor)), rtol=1e-9)
     # a second sweep of the same shape reuses the compiled function
-    sweep(gb, op, grid={"wear_ratio": [0.01, 0.02], "speed_rpm": [1300.0, 1400.0]}, settings=S, chunk=3, runner=run,
+    sweep(gb, op, grid={"wear_ratio_1": [0.01, 0.02], "speed_rpm": [1300.0, 1400.0]}, settings=S, chunk=3, runner=run,
           progress=False)
     assert run.traces == 1
 
@@ -44,7 +46,7 @@ def test_vmap_sweep_equals_a_loop_and_traces_once(thesis):
 def test_a_failed_point_is_recorded_and_the_sweep_goes_on(thesis):
     """1000 N/(mm um) puts the stage-2 mesh mode beyond the RK4 stability limit at dt = 5 us."""
     gb, op = thesis
-    ds = sweep(gb, op, points=[{"stiffness_2": 20.0}, {"stiffness_2": 1000.0}], settings=S, chunk=2, progress=False)
+    ds = sweep(gb, op, points=[{"stiffness_density_n_per_mm_um_2": 20.0}, {"stiffness_density_n_per_mm_um_2": 1000.0}], settings=S, chunk=2, progress=False)
     assert list(ds.status.values) == [0, 1]
     assert np.all(np.isfinite(ds.harmonic_amplitude.values[0]))
     assert np.all(np.isnan(ds.harmonic_amplitude.values[1]))
@@ -62,7 +64,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(thesis, tmp_path):
     gb, op = thesis
     out = tmp_path / "sweep.nc"
     parts = tmp_path / "sweep.nc.parts"
-    args = ("sweep", "--wear-ratio", "0:0.1:16", "--chunk", "1", "--out", str(out), "--duration", str(S.duration),
+    args = ("sweep", "--grid", "wear_ratio_1=0:0.1:16", "--chunk", "1", "--out", str(out), "--duration", str(S.duration),
             "--settle", str(S.settle), "--no-progress")
     cmd, env = _cli(*args)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -82,7 +84,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(thesis, tmp_path):
     assert r.returncode == 0, r.stderr
     assert not parts.exists()
     resumed = xr.load_dataset(out)
-    full = sweep(gb, op, grid={"wear_ratio": np.linspace(0, 0.1, 16)}, settings=S, chunk=1, progress=False)
+    full = sweep(gb, op, grid={"wear_ratio_1": np.linspace(0, 0.1, 16)}, settings=S, chunk=1, progress=False)
     xr.testing.assert_identical(resumed.drop_attrs(), full.drop_attrs())
     assert resumed.attrs["gearjax_version"] == gj.__version__
 
@@ -91,7 +93,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(thesis, tmp_path):
 def test_dask_local_cluster_equals_local(thesis, tmp_path):
     distributed = pytest.importorskip("distributed")
     gb, op = thesis
-    grid = {"wear_ratio": [0.0, 0.03, 0.06, 0.09]}
+    grid = {"wear_ratio_1": [0.0, 0.03, 0.06, 0.09]}
     local = sweep(gb, op, grid=grid, settings=S, chunk=1, progress=False)
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".jax_cache"))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
@@ -125,28 +127,30 @@ def test_sweep_errors(thesis, tmp_path):
         parse_range("a,b", "--speed-rpm")
     np.testing.assert_allclose(parse_range("0:0.1:11"), np.linspace(0, 0.1, 11))
     np.testing.assert_allclose(parse_range("1000,1460"), [1000, 1460])
-    with pytest.raises(SweepError, match="unknown sweep parameter 'tooth_count'"):
+    with pytest.raises(SweepError, match="unknown parameter 'tooth_count'"):
         sweep(gb, op, grid={"tooth_count": [1, 2]}, settings=S)
-    with pytest.raises(SweepError, match=r"wear_ratio = 1.5 is not allowed: it must lie in \[0, 1\)"):
-        sweep(gb, op, grid={"wear_ratio": [0.0, 1.5]}, settings=S)
+    with pytest.raises(SweepError, match="teeth_pinion_1 cannot be swept: it is fixed when the gearbox is built"):
+        sweep(gb, op, grid={"teeth_pinion_1": [20, 21]}, settings=S)
+    with pytest.raises(SweepError, match=r"wear_ratio_1 = 1.5 is not allowed: it must lie in \[0, 1\)"):
+        sweep(gb, op, grid={"wear_ratio_1": [0.0, 1.5]}, settings=S)
     with pytest.raises(SweepError, match="chunk = 0: must be an integer >= 1"):
-        sweep(gb, op, grid={"wear_ratio": [0.0]}, settings=S, chunk=0)
+        sweep(gb, op, grid={"wear_ratio_1": [0.0]}, settings=S, chunk=0)
     with pytest.raises(SweepError, match="needs at least one value"):
-        sweep(gb, op, grid={"wear_ratio": []}, settings=S)
+        sweep(gb, op, grid={"wear_ratio_1": []}, settings=S)
     with pytest.raises(SweepError, match="point 1: has parameters"):
-        sweep(gb, op, points=[{"wear_ratio": 0.0}, {"speed_rpm": 1000.0}], settings=S)
+        sweep(gb, op, points=[{"wear_ratio_1": 0.0}, {"speed_rpm": 1000.0}], settings=S)
     existing = tmp_path / "x.nc"
     existing.write_text("")
     with pytest.raises(SweepError, match="exists: pass overwrite"):
-        sweep(gb, op, grid={"wear_ratio": [0.0]}, settings=S, out=existing)
+        sweep(gb, op, grid={"wear_ratio_1": [0.0]}, settings=S, out=existing)
     with pytest.raises(SweepError, match="use a .nc"):
-        sweep(gb, op, grid={"wear_ratio": [0.0]}, settings=S, out=tmp_path / "x.csv")
+        sweep(gb, op, grid={"wear_ratio_1": [0.0]}, settings=S, out=tmp_path / "x.csv")
     # a resume with another spec is refused
     parts = tmp_path / "y.nc.parts"
     parts.mkdir()
     (parts / "spec.json").write_text('{"key": "something else"}')
     with pytest.raises(SweepError, match="belongs to a different sweep"):
-        sweep(gb, op, grid={"wear_ratio": [0.0]}, settings=S, out=tmp_path / "y.nc", resume=True)
+        sweep(gb, op, grid={"wear_ratio_1": [0.0]}, settings=S, out=tmp_path / "y.nc", resume=True)
     cmd, env = _cli("sweep", "--out", str(tmp_path / "z.nc"))
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert r.returncode != 0 and "nothing to sweep" in r.stderr
@@ -166,7 +170,7 @@ def test_sweep_errors(thesis, tmp_path):
 @pytest.mark.slow
 def test_cli_sweep_and_plot(tmp_path):
     out = tmp_path / "s.nc"
-    cmd, env = _cli("sweep", "--wear-ratio", "0:0.1:3", "--speed-rpm", "1200,1485", "--out", str(out), "--duration",
+    cmd, env = _cli("sweep", "--grid", "wear_ratio_1=0:0.1:3", "--grid", "speed_rpm=1200,1485", "--out", str(out), "--duration",
                     "0.02", "--settle", "0.01", "--no-progress")
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -196,10 +200,10 @@ def test_chunks_spread_over_several_devices(thesis, tmp_path):
     """With two (forced host) JAX devices the chunks alternate between them; same result."""
     gb, op = thesis
     code = ("import numpy as np, jax, gearjax as gj\n"
-            "from gearjax.sweep import Settings, sweep\n"
+            "from gearjax.simulate import Settings\nfrom gearjax.sweep import sweep\n"
             "assert len(jax.local_devices()) == 2\n"
             "gb, op = gj.load_gearbox()\n"
-            "ds = sweep(gb, op, grid={'wear_ratio': [0.0, 0.03, 0.06, 0.09]}, settings=Settings(duration=0.02, "
+            "ds = sweep(gb, op, grid={'wear_ratio_1': [0.0, 0.03, 0.06, 0.09]}, settings=Settings(duration=0.02, "
             "settle=0.01), chunk=1, progress=False, out=%r)\n" % str(tmp_path / "dev.nc"))
     cmd, env = _cli()
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
@@ -207,5 +211,5 @@ def test_chunks_spread_over_several_devices(thesis, tmp_path):
     assert r.returncode == 0, r.stderr
     two = xr.load_dataset(tmp_path / "dev.nc")
     assert two.attrs["ran_on"] == "2 local JAX device(s)"
-    one = sweep(gb, op, grid={"wear_ratio": [0.0, 0.03, 0.06, 0.09]}, settings=S, chunk=1, progress=False)
+    one = sweep(gb, op, grid={"wear_ratio_1": [0.0, 0.03, 0.06, 0.09]}, settings=S, chunk=1, progress=False)
     xr.testing.assert_allclose(two.drop_attrs(), one.drop_attrs(), rtol=1e-12, atol=0)

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gearjax.cli import lines_report
+from gearjax.reports import lines_report
 from gearjax.spectrum import MeshLines
 from gearjax.targets import TargetsError, load_targets
 

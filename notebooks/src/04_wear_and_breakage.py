@@ -29,13 +29,13 @@ S = Settings(settle=0.1, duration=0.3)
 # ## Uniform wear of the stage-1 pinion (Figs 6-11 to 6-16)
 
 # %%
-wear = gj.sweep(gb, op, grid={"wear_ratio": np.linspace(0.0, 0.10, 11)}, settings=S, progress=False)
+wear = gj.sweep(gb, op, grid={"wear_ratio_1": np.linspace(0.0, 0.10, 11)}, settings=S, progress=False)
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 for i in (1, 2, 3):
-    axes[0].plot(wear.wear_ratio * 100, wear.harmonic_amplitude.sel(stage=1, harmonic=i), "o-", label=f"{i}x f_m1")
+    axes[0].plot(wear.wear_ratio_1 * 100, wear.harmonic_amplitude.sel(stage=1, harmonic=i), "o-", label=f"{i}x f_m1")
     sb = wear.sideband_amplitude.sel(stage=1, harmonic=i, order=1)
-    axes[1].plot(wear.wear_ratio * 100, sb.sel(side="lower"), "v-", label=f"{i}x f_m1 - f_r1")
-    axes[1].plot(wear.wear_ratio * 100, sb.sel(side="upper"), "^--", label=f"{i}x f_m1 + f_r1")
+    axes[1].plot(wear.wear_ratio_1 * 100, sb.sel(side="lower"), "v-", label=f"{i}x f_m1 - f_r1")
+    axes[1].plot(wear.wear_ratio_1 * 100, sb.sel(side="upper"), "^--", label=f"{i}x f_m1 + f_r1")
 axes[0].set_ylabel("harmonic amplitude (m/s^2)")
 axes[1].set_ylabel("sideband amplitude (m/s^2)")
 axes[1].set_yscale("log")
@@ -62,12 +62,12 @@ print("status of every point:", wear.status.values.tolist())
 # raises the sidebands.
 
 # %%
-brk = gj.sweep(gb, op, grid={"breakage": [0.0, 0.2, 0.4]}, settings=S, progress=False)
+brk = gj.sweep(gb, op, grid={"breakage_severity_1": [0.0, 0.2, 0.4]}, settings=S, progress=False)
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 x = np.arange(3)
-for k, sev in enumerate(brk.breakage.values):
-    h = brk.harmonic_amplitude.sel(breakage=sev, stage=1)
-    sb = brk.sideband_amplitude.sel(breakage=sev, stage=1, order=1).mean("side")
+for k, sev in enumerate(brk.breakage_severity_1.values):
+    h = brk.harmonic_amplitude.sel(breakage_severity_1=sev, stage=1)
+    sb = brk.sideband_amplitude.sel(breakage_severity_1=sev, stage=1, order=1).mean("side")
     axes[0].bar(x + (k - 1) * 0.27, h, width=0.27, label=f"{sev:.0%} breakage")
     axes[1].bar(x + (k - 1) * 0.27, sb, width=0.27, label=f"{sev:.0%} breakage")
 for ax, lab in ((axes[0], "harmonic"), (axes[1], "mean first sideband")):
@@ -78,7 +78,7 @@ for ax, lab in ((axes[0], "harmonic"), (axes[1], "mean first sideband")):
 axes[1].set_yscale("log")
 fig.tight_layout()
 ratio = (brk.sideband_amplitude.sel(stage=1, order=1).mean("side") / brk.sideband_amplitude.sel(
-    stage=1, order=1, breakage=0.0).mean("side"))
+    stage=1, order=1, breakage_severity_1=0.0).mean("side"))
 print("stage-1 sidebands relative to the healthy gearbox:\n", ratio.round(1).to_pandas() if hasattr(ratio, "to_pandas")
       else ratio.values)
 
@@ -99,10 +99,10 @@ for name, (key, val) in variants.items():
     d = tomllib.loads(default_gearbox_path().read_text())
     d["stage"][0][key] = val
     g, o = gearbox_from_dict(d, name)
-    ds = gj.sweep(g, o, grid={"wear_ratio": [0.0, 0.05, 0.10]}, settings=S, progress=False)
+    ds = gj.sweep(g, o, grid={"wear_ratio_1": [0.0, 0.05, 0.10]}, settings=S, progress=False)
     st = g.stages[0].geometry()
     for i, ax in zip((1, 2, 3), axes):
-        ax.plot(ds.wear_ratio * 100, ds.harmonic_amplitude.sel(stage=1, harmonic=i), "o-",
+        ax.plot(ds.wear_ratio_1 * 100, ds.harmonic_amplitude.sel(stage=1, harmonic=i), "o-",
                 label=f"{name} (eps_a {float(st.eps_a):.2f}, eps_b {float(st.eps_b):.2f})")
 for i, ax in zip((1, 2, 3), axes):
     ax.set_title(f"{i}x f_m1")

@@ -25,8 +25,9 @@ import gearjax as gj
 from gearjax.calibrate import Problem, fit, information
 from gearjax.targets import targets_from_rows
 
-gb, _ = gj.load_gearbox()
-TRUTH = {"damping": 0.065, "stiffness_1": 1.06, "wear_1": 0.03}
+gb, op = gj.load_gearbox()
+K1 = "stiffness_density_n_per_mm_um_1"  # N/(mm um)
+TRUTH = {"mesh_damping_ratio": 0.065, K1: 1.06 * gj.parameters.get(K1).value(gb, op), "wear_ratio_1": 0.03}
 SIG = 20 * np.log10(1.03)  # 3 % multiplicative noise, in dB
 
 
@@ -48,7 +49,7 @@ for speeds in ((1485.0, 1200.0), (1485.0, 3590.0)):
     info = information(p, p.theta_of(TRUTH))
     print(f"speeds {speeds} rpm:")
     for n in p.names:
-        print(f"   {n:12s} standard error {info.std_errors[n]:.3g} (truth {TRUTH[n]}), "
+        print(f"   {n:34s} standard error {info.std_errors[n]:.3g} (truth {TRUTH[n]:.4g}), "
               f"{'determined' if info.determined[n] else 'NOT determined'}")
 
 # %% [markdown]
@@ -67,7 +68,7 @@ p = Problem(gb, dataclasses.replace(t0, amplitude=a_true * noise), tuple(TRUTH))
 res = fit(p, progress=False)
 print(res.message)
 for n in res.names:
-    print(f"{n:12s} fitted {res.values[n]:.5g} +- {res.std_errors[n]:.2g}   truth {TRUTH[n]}")
+    print(f"{n:34s} fitted {res.values[n]:.5g} +- {res.std_errors[n]:.2g}   truth {TRUTH[n]:.4g}")
 print("correlation matrix:\n", np.round(res.correlation, 2))
 
 # %%
@@ -99,7 +100,7 @@ fig.tight_layout()
 DATA = Path("..").resolve().parent / "shared" / "data" / "phm09-helical"
 RESULTS = Path("..").resolve() / "calibration" / "results" / "phm09_helical.json"
 if DATA.exists() and RESULTS.exists():
-    from gearjax.cli import spectrum_analysis
+    from gearjax.recording import spectrum_analysis
 
     stored = json.loads(RESULTS.read_text())
     for f in ("helical_1_40hz_High_1.zip", "helical_2_40hz_High_1.zip"):

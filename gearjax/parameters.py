@@ -1,0 +1,437 @@
+"""The parameter registry: every quantity a user can set, named once.
+
+Each `Parameter` has one name, one human unit and one physical bound, and says where it
+lives: its key in the gearbox file (`section`, `key`), and for a quantity that can be
+traced (differentiated, vmapped, swept, fitted) how to read and set it in the
+`(Gearbox, OperatingPoint)` pytrees and which transform a fit uses. The gearbox file
+(`gearjax.io`), the command line (`--set NAME=VALUE`, sweep flags, `calibrate --fit`),
+sweeps (`gearjax.sweep`) and calibration (`gearjax.calibrate`) all read this table, so a
+name means the same thing, in the same unit and within the same bounds, everywhere.
+
+Names. A quantity of one gear stage is written in the stage's `[[stage]]` table of the
+gearbox file under `key`; elsewhere it is `key_1` (stage 1) or `key_2` (stage 2), and the
+bare `key` sets **both stages to one value** (for example `mesh_damping_ratio`). Other
+quantities have one name, which is their file key with the section in front where two
+sections share a key (`motor_inertia_kgm2`, `load_inertia_kgm2`). Units are in the names
+as in the file (`_mm`, `_um`, `_rpm`, `_nm`, `_c`, ...).
+
+Values are in human units at this edge (`Parameter.unit`) and in SI inside the pytrees;
+`Parameter.apply` converts once. `apply` is traceable: under `jax.jit`, `jax.grad` or
+`jax.vmap` the value may be a tracer (bounds are then checked by the caller beforehand,
+`Parameter.check`).
+
+Fit transforms map the unconstrained coordinate `theta` of an optimiser to the value:
+`"log"` (`v = exp(theta)`, positive), `"logit"` (`v = lo + (hi - lo) sigmoid(theta)` on
+`fit_range`) and `"linear"` (`v = theta`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+N_PER_MM_UM = 1e9  # 1 N/(mm um) = 1e9 N/m^2
+
+#: the file's value kinds (`io` checks them): int, num (finite number), pos (> 0),
+#: str, hand ("LH"/"RH"), stiff (number > 0 or "iso"), list3, list4x3, weights
+KINDS = ("int", "num", "pos", "str", "hand", "stiff", "list3", "list4x3", "weights")
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """One registry entry (module docstring).
+
+    `name`, `description`, `unit` (human; "-" for a pure number); `lo`, `hi`,
+    `lo_open`, `hi_open` the physical bounds in that unit (None: not a number);
+    `section`, `key` its place in the gearbox file (None: not in the file, e.g. a factor
+    relative to the gearbox); `kind` the file's value kind (`KINDS`), `required` in the
+    file, `default` when the file omits it (None: derived, see `description`);
+    `stage` 1 or 2 for one stage, 0 for both (one value), None otherwise;
+    `read(gearbox, op)` -> SI value and `write(gearbox, op, si)` -> `(gearbox, op)` for a
+    traceable quantity (None: fixed when the gearbox is built, e.g. tooth numbers);
+    `scale`, `offset`: `si = human * scale + offset`; `fit` the transform of a fit
+    (None: not fitted, e.g. the operating point, which calibration targets fix);
+    `fit_range` the interval of "logit"; `start_floor` the smallest start value of a fit
+    (a bounded map has no slope at its bound); `determined_se` the standard error in the
+    unconstrained coordinate under which a fit calls the parameter determined.
+    """
+
+    name: str
+    description: str
+    unit: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    section: str | None = None
+    key: str | None = None
+    kind: str = "num"
+    required: bool = False
+    default: object = None
+    stage: int | None = None
+    read: Callable | None = dataclasses.field(default=None, repr=False, compare=False)
+    write: Callable | None = dataclasses.field(default=None, repr=False, compare=False)
+    scale: float = 1.0
+    offset: float = 0.0
+    fit: str | None = None
+    fit_range: tuple | None = None
+    start_floor: float = 0.0
+    determined_se: float = 0.5
+
+    @property
+    def traced(self) -> bool:
+        """True when the quantity is a float leaf that sweeps and fits may set."""
+        return self.write is not None
+
+    @property
+    def fittable(self) -> bool:
+        return self.write is not None and self.fit is not None
+
+    def bounds_text(self) -> str:
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+
+    def check(self, value, where: str | None = None) -> np.ndarray:
+        """Validate human value(s): finite and within the bounds. **Raises** `ValueError`
+        naming the parameter (or `where`), the value, the allowed interval and the unit."""
+        v = np.atleast_1d(np.asarray(value, dtype=float))
+        if self.lo is None:
+            return v
+        bad = ~np.isfinite(v) | (v < self.lo) | (v > self.hi) | ((v == self.lo) & self.lo_open) | \
+            ((v == self.hi) & self.hi_open)
+        if bad.any():
+            unit = "" if self.unit == "-" else f" {self.unit}"
+            raise ValueError(f"{where or self.name} = {float(v[bad][0]):g}{unit} is not allowed: it must lie in "
+                             f"{self.bounds_text()} ({self.description})")
+        return v
+
+    def value(self, gearbox, op):
+        """The human value in `(gearbox, op)`."""
+        if self.read is None:
+            raise ValueError(f"{self.name} is fixed when the gearbox is built: read it from the gearbox file")
+        return (self.read(gearbox, op) - self.offset) / self.scale
+
+    def apply(self, gearbox, op, value):
+        """`(gearbox, op)` with this parameter set to the human `value` (traceable)."""
+        if self.write is None:
+            raise ValueError(f"{self.name} is fixed when the gearbox is built (it sets array shapes or derived "
+                             "geometry): change it in the gearbox file, or on the command line with --set")
+        return self.write(gearbox, op, value * self.scale + self.offset)
+
+    def to_value(self, theta):
+        """Human value of the unconstrained coordinate `theta` (traceable)."""
+        if self.fit == "log":
+            return jnp.exp(theta)
+        if self.fit == "logit":
+            a, b = self.fit_range
+            return a + (b - a) * jax.nn.sigmoid(theta)
+        if self.fit == "linear":
+            return theta
+        raise ValueError(f"{self.name} is not fitted ({self.description}); fittable: {', '.join(fittable())}")
+
+    def to_theta(self, value) -> float:
+        """Unconstrained coordinate of the human `value`."""
+        v = float(value)
+        if self.fit == "log":
+            return math.log(max(v, 1e-300))
+        if self.fit == "logit":
+            a, b = self.fit_range
+            x = (min(max(v, a + 1e-6 * (b - a)), b - 1e-6 * (b - a)) - a) / (b - a)
+            return math.log(x / (1.0 - x))
+        if self.fit == "linear":
+            return v
+        raise ValueError(f"{self.name} is not fitted ({self.description}); fittable: {', '.join(fittable())}")
+
+
+# ---------------------------------------------------------------------------- accessors
+def _stage_leaf(field: str):
+    def read(j):
+        return lambda gb, op: getattr(gb.stages[j], field)
+
+    def write(js):
+        def w(gb, op, v):
+            return eqx.tree_at(lambda g: tuple(getattr(g.stages[j], field) for j in js), gb, (v,) * len(js)), op
+        return w
+
+    return read, write
+
+
+def _wear(field: str):
+    """Wear ratio delta / L_CD (thesis Eq 6.1) of the pinion (`wear_depth`) or the gear."""
+    def read(j):
+        return lambda gb, op: getattr(gb.stages[j], field) / gb.stages[j].geometry().L_CD
+
+    def write(js):
+        def w(gb, op, v):
+            depths = tuple(v * gb.stages[j].geometry().L_CD for j in js)
+            return eqx.tree_at(lambda g: tuple(getattr(g.stages[j], field) for j in js), gb, depths), op
+        return w
+
+    return read, write
+
+
+def _breakage():
+    """Severity of the stage's tooth breakage. A stage without one gets the gearbox file's
+    default breakage (rectangular, pinion, tooth 0) with this severity."""
+    from .faults import ToothBreakage
+
+    def read(j):
+        def r(gb, op):
+            br = gb.stages[j].breakage
+            return 0.0 if br is None else br.severity
+        return r
+
+    def write(js):
+        def w(gb, op, v):
+            new = []
+            for j in js:
+                br = gb.stages[j].breakage
+                new.append(ToothBreakage(v) if br is None else eqx.tree_at(lambda b: b.severity, br, v))
+            return eqx.tree_at(lambda g: tuple(g.stages[j].breakage for j in js), gb, tuple(new),
+                               is_leaf=lambda x: x is None), op
+        return w
+
+    return read, write
+
+
+def _op_leaf(field: str) -> dict:
+    def read(gb, op):
+        return getattr(op, field)
+
+    def write(gb, op, v):
+        return gb, eqx.tree_at(lambda o: getattr(o, field), op, v)
+
+    return dict(read=read, write=write)
+
+
+def _gb_leaf(where: Callable) -> dict:
+    def read(gb, op):
+        return where(gb)
+
+    def write(gb, op, v):
+        return eqx.tree_at(where, gb, v), op
+
+    return dict(read=read, write=write)
+
+
+def _bearing_scale() -> dict:
+    def read(gb, op):
+        return 1.0
+
+    def write(gb, op, v):
+        return eqx.tree_at(lambda g: tuple(b.stiffness for b in g.bearings), gb,
+                           tuple(b.stiffness * v for b in gb.bearings)), op
+
+    return dict(read=read, write=write)
+
+
+# ---------------------------------------------------------------------------- the table
+#: per-stage entries: key -> dict of Parameter fields, plus `acc` (the accessor pair factory)
+_STAGE = {
+    "teeth_pinion": dict(description="pinion tooth number", unit="-", kind="int", required=True, lo=5, hi=1000),
+    "teeth_gear": dict(description="gear tooth number", unit="-", kind="int", required=True, lo=5, hi=1000),
+    "normal_module_mm": dict(description="normal module", unit="mm", kind="pos", required=True, lo=0.05, hi=100.0, scale=1e-3),
+    "normal_pressure_angle_deg": dict(description="normal pressure angle", unit="deg", kind="pos", default=20.0,
+                                      lo=10.0, hi=35.0),
+    "helix_angle_deg": dict(description="helix angle (0: spur)", unit="deg", kind="num", required=True, lo=0.0,
+                            hi=45.0),
+    "face_width_mm": dict(description="face width", unit="mm", kind="pos", required=True, lo=0.1, hi=2000.0, scale=1e-3),
+    "profile_shift_pinion": dict(description="pinion profile-shift coefficient", unit="-", default=0.0, lo=-2.0,
+                                 hi=2.0),
+    "profile_shift_gear": dict(description="gear profile-shift coefficient", unit="-", default=0.0, lo=-2.0, hi=2.0),
+    "addendum_coefficient": dict(description="addendum coefficient h_a", unit="-", kind="pos", default=1.0, lo=0.1,
+                                 hi=3.0),
+    "tip_radius_pinion_mm": dict(description="pinion tip radius (default from module, shift and h_a)", unit="mm",
+                                 kind="pos", lo=0.1, hi=1e4, scale=1e-3),
+    "tip_radius_gear_mm": dict(description="gear tip radius (default from module, shift and h_a)", unit="mm",
+                               kind="pos", lo=0.1, hi=1e4, scale=1e-3),
+    "pinion_hand": dict(description="hand of the pinion's helix, 'LH' or 'RH' (flips the axial force)", unit="-",
+                        kind="hand", required=True),
+    "mass_pinion_kg": dict(description="pinion mass", unit="kg", kind="pos", required=True, lo=1e-4, hi=1e5),
+    "mass_gear_kg": dict(description="gear mass", unit="kg", kind="pos", required=True, lo=1e-4, hi=1e5),
+    "inertia_pinion_kgm2": dict(description="pinion polar moment of inertia (default: solid disk m r^2/2 at the "
+                                "reference radius)", unit="kg m^2", kind="pos", lo=0.0, hi=1e5, lo_open=True,
+                                acc=lambda: _stage_leaf("inertia_p"), fit="log"),
+    "inertia_gear_kgm2": dict(description="gear polar moment of inertia (default: solid disk m r^2/2 at the "
+                              "reference radius)", unit="kg m^2", kind="pos", lo=0.0, hi=1e5, lo_open=True,
+                              acc=lambda: _stage_leaf("inertia_g"), fit="log"),
+    "shaft_diameter_pinion_mm": dict(description="pinion bore (shaft) diameter, for the fillet-foundation stiffness "
+                                     "estimator (default 0.6 of the reference radius)", unit="mm", kind="pos",
+                                     lo=0.1, hi=1e4, scale=1e-3),
+    "shaft_diameter_gear_mm": dict(description="gear bore (shaft) diameter, for the fillet-foundation stiffness "
+                                   "estimator (default 0.6 of the reference radius)", unit="mm", kind="pos", lo=0.1,
+                                   hi=1e4, scale=1e-3),
+    "stiffness_density_n_per_mm_um": dict(description="mesh stiffness per unit contact-line length k_l (the file "
+                                          "also takes \"iso\": ISO 6336-1)", unit="N/(mm um)", kind="stiff",
+                                          required=True, lo=0.0, hi=1e3, lo_open=True, scale=N_PER_MM_UM,
+                                          acc=lambda: _stage_leaf("stiffness_density"), fit="log"),
+    "mesh_damping_ratio": dict(description="mesh damping ratio xi, C = 2 xi sqrt(K m_e)", unit="-", default=0.05,
+                               lo=0.0, hi=1.0, acc=lambda: _stage_leaf("damping_ratio"), fit="log"),
+    "wear_ratio": dict(description="uniform pinion wear depth over the path of contact, delta / L_CD (removes the "
+                       "start of the path of contact)", unit="-", default=0.0, lo=0.0, hi=1.0, hi_open=True,
+                       acc=lambda: _wear("wear_depth"), fit="logit", fit_range=(0.0, 0.3), start_floor=0.01),
+    "wear_ratio_gear": dict(description="uniform gear wear depth over the path of contact, delta_g / L_CD (removes "
+                            "the end of the path of contact)", unit="-", default=0.0, lo=0.0, hi=1.0, hi_open=True,
+                            acc=lambda: _wear("wear_depth_gear"), fit="logit", fit_range=(0.0, 0.3),
+                            start_floor=0.01),
+    "roughness_wear_gain": dict(description="gain g of the worn roughness S = S0 (1 + g wear ratio)", unit="-",
+                                default=10.0, lo=0.0, hi=1e3, acc=lambda: _stage_leaf("roughness_wear_gain"),
+                                fit="log", start_floor=1e-3),
+    "breakage_severity": dict(description="severity of one broken tooth, the fraction removed (0: healthy)",
+                              unit="-", default=0.0, lo=0.0, hi=1.0, hi_open=True, acc=_breakage, fit="logit",
+                              fit_range=(0.0, 0.95), start_floor=0.01),
+    "breakage_mode": dict(description="shape of the broken part: 'rectangular', 'triangular' or 'slice'", unit="-",
+                          kind="str", default="rectangular"),
+    "breakage_gear": dict(description="which gear of the stage has the broken tooth: 'pinion' or 'gear'", unit="-",
+                          kind="str", default="pinion"),
+    "breakage_tooth": dict(description="index of the broken tooth, 0 = the tooth that enters mesh first", unit="-",
+                           kind="int", default=0, lo=0, hi=10000),
+    "mesh_phase_mm": dict(description="transverse offset of pair 1 at t = 0", unit="mm", default=0.0, lo=-1e3,
+                          hi=1e3, scale=1e-3, acc=lambda: _stage_leaf("mesh_phase"), fit="linear"),
+    "young_modulus_gpa": dict(description="Young's modulus of both gears", unit="GPa", kind="pos", default=206.0,
+                              lo=1.0, hi=1e3, scale=1e9, acc=lambda: _stage_leaf("young_modulus"), fit="log"),
+    "poisson_ratio": dict(description="Poisson's ratio of both gears", unit="-", default=0.3, lo=0.0, hi=0.5,
+                          hi_open=True, acc=lambda: _stage_leaf("poisson_ratio"), fit="logit", fit_range=(0.0, 0.5)),
+    "roughness_um": dict(description="composite rms surface roughness S0 of the unworn flanks", unit="um",
+                         default=0.07, lo=0.0, hi=10.0, scale=1e-6, acc=lambda: _stage_leaf("roughness"), fit="log",
+                         start_floor=1e-4),
+    "pairs_tracked": dict(description="tooth pairs tracked (default ceil(eps_gamma))", unit="-", kind="int", lo=1,
+                          hi=100),
+}
+
+
+def _entries() -> dict:
+    out = {}
+    for key, spec in _STAGE.items():
+        spec = dict(spec)
+        acc = spec.pop("acc", None)
+        for stage in (1, 2, 0):
+            name = key if stage == 0 else f"{key}_{stage}"
+            js = (0, 1) if stage == 0 else (stage - 1,)
+            read = write = None
+            if acc is not None:
+                r, w = acc()
+                read, write = r(js[0]), w(js)
+            desc = spec["description"] + (", both stages (one value)" if stage == 0 else f", stage {stage}")
+            out[name] = Parameter(name=name, **{**spec, "description": desc}, section="stage" if stage else None,
+                                  key=key if stage else None, stage=stage, read=read, write=write)
+    other = [
+        Parameter("name", "name of the gearbox (for the record)", "-", section="", key="name", kind="str"),
+        Parameter("torsional_stiffness_nm_per_rad", "torsional stiffness of the shafts [motor-pinion 1, gear 1-pinion 2,"
+                  " gear 2-load]", "N m/rad", section="shafts", key="torsional_stiffness_nm_per_rad", kind="list3",
+                  required=True),
+        Parameter("torsional_damping_nms_per_rad", "torsional damping of the shafts [motor-pinion 1, gear 1-pinion 2, "
+                  "gear 2-load]", "N m s/rad", section="shafts", key="torsional_damping_nms_per_rad", kind="list3",
+                  required=True),
+        Parameter("bearing_stiffness_n_per_m", "bearing stiffness [x, y, z] of pinion 1, gear 1, pinion 2, gear 2",
+                  "N/m", section="bearings", key="stiffness_n_per_m", kind="list4x3", required=True),
+        Parameter("bearing_damping_ns_per_m", "bearing damping [x, y, z] of pinion 1, gear 1, pinion 2, gear 2 "
+                  "(default from bearing_damping_ratio)", "N s/m", section="bearings", key="damping_ns_per_m",
+                  kind="list4x3"),
+        Parameter("bearing_damping_ratio", "damping ratio of each body-on-bearing mode, c = 2 zeta sqrt(k m)", "-",
+                  0.0, 1.0, section="bearings", key="damping_ratio", default=0.05),
+        Parameter("bearing_stiffness_scale", "factor on every bearing stiffness of the gearbox (relative: 1 is the "
+                  "gearbox as given; no file key)", "-", 0.0, 1e3, lo_open=True, **_bearing_scale(), fit="log"),
+        Parameter("motor_inertia_kgm2", "drive motor rotor inertia", "kg m^2", 0.0, 1e5, lo_open=True, section="motor",
+                  key="inertia_kgm2", kind="pos", required=True, **_gb_leaf(lambda g: g.motor.inertia), fit="log"),
+        Parameter("controller_bandwidth_hz", "bandwidth of the motor's PI speed controller (0: no feedback)", "Hz",
+                  0.0, 1e3, section="motor", key="controller_bandwidth_hz", default=2.0, scale=2 * math.pi),
+        Parameter("controller_damping", "damping ratio of the motor's PI speed controller", "-", 0.0, 10.0,
+                  lo_open=True, section="motor", key="controller_damping", kind="pos", default=1.0),
+        Parameter("load_inertia_kgm2", "load inertia on the output shaft", "kg m^2", 0.0, 1e5, lo_open=True,
+                  section="load", key="inertia_kgm2", kind="pos", required=True,
+                  **_gb_leaf(lambda g: g.load_inertia), fit="log"),
+        Parameter("oil_name", "name of the lubricant (for the record)", "-", section="oil", key="name", kind="str"),
+        Parameter("oil_viscosity_40c_cst", "kinematic viscosity of the oil at 40 degC", "cSt", 0.0, 1e5, lo_open=True,
+                  section="oil", key="viscosity_40c_cst", kind="pos", required=True, scale=1e-6,
+                  **_gb_leaf(lambda g: g.oil.nu40), fit="log"),
+        Parameter("oil_viscosity_100c_cst", "kinematic viscosity of the oil at 100 degC (below the 40 degC value)",
+                  "cSt", 0.0, 1e5, lo_open=True, section="oil", key="viscosity_100c_cst", kind="pos", required=True,
+                  scale=1e-6, **_gb_leaf(lambda g: g.oil.nu100), fit="log"),
+        Parameter("oil_density_15c_kg_per_l", "oil density at 15 degC", "kg/l", 0.0, 10.0, lo_open=True,
+                  section="oil", key="density_15c_kg_per_l", kind="pos", required=True, scale=1e3,
+                  **_gb_leaf(lambda g: g.oil.density15), fit="log"),
+        Parameter("oil_thermal_expansion_per_k", "volumetric thermal expansion coefficient of the oil", "1/K", 0.0,
+                  1e-2, section="oil", key="thermal_expansion_per_k", default=6.5e-4,
+                  **_gb_leaf(lambda g: g.oil.expansion)),
+        Parameter("friction_model", "friction model: 'none', 'constant' (Coulomb, constant_mu) or 'ehl' (Xu et al. "
+                  "2007)", "-", section="friction", key="model", kind="str", default="ehl"),
+        Parameter("constant_mu", "friction coefficient of the 'constant' model", "-", 0.0, 1.0, section="friction",
+                  key="constant_mu", default=0.04),
+        Parameter("smoothing_speed_m_per_s", "sliding speed v_eps of the smoothed sign tanh(V_s / v_eps)", "m/s",
+                  0.0, 10.0, lo_open=True, section="friction", key="smoothing_speed_m_per_s", kind="pos",
+                  default=0.01),
+        Parameter("sensor_weights", "weights of the translational accelerations in the sensor signal, a table keyed "
+                  "by DOF name (default y_p1 = 1: line of action of pinion 1)", "-", section="sensor", key="weights",
+                  kind="weights"),
+        Parameter("sensor_gain", "gain of the sensor signal (transfer path)", "-", 0.0, 1e12, lo_open=True,
+                  section="sensor", key="gain", default=1.0, **_gb_leaf(lambda g: g.sensor.gain), fit="log",
+                  determined_se=3.0 * math.log(10.0) / 20.0),
+        Parameter("speed_rpm", "input-shaft speed", "rpm", 0.0, 20000.0, lo_open=True, section="operating_point",
+                  key="speed_rpm", kind="pos", default=1485.0, scale=2 * math.pi / 60, **_op_leaf("speed")),
+        Parameter("load_nm", "load torque on the output shaft", "N m", 0.0, 1e5, section="operating_point",
+                  key="load_nm", default=316.0, **_op_leaf("load_torque")),
+        Parameter("oil_temp_c", "oil temperature", "degC", -30.0, 150.0, section="operating_point", key="oil_temp_c",
+                  default=60.0, offset=273.15, **_op_leaf("oil_temperature")),
+    ]
+    for p in other:
+        out[p.name] = p
+    return out
+
+
+REGISTRY: dict[str, Parameter] = _entries()
+
+
+def get(name: str) -> Parameter:
+    """The registry entry `name`. **Raises** `ValueError` listing the known names."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown parameter {name!r}; known parameters: {', '.join(REGISTRY)} "
+                         "(gearjax.parameters, or `gearjax parameters` on the command line)")
+    return REGISTRY[name]
+
+
+def traced() -> tuple:
+    """Names of the parameters that sweeps may set (float leaves of the pytrees)."""
+    return tuple(n for n, p in REGISTRY.items() if p.traced)
+
+
+def fittable() -> tuple:
+    """Names of the parameters that a calibration may fit."""
+    return tuple(n for n, p in REGISTRY.items() if p.fittable)
+
+
+def file_schema() -> dict:
+    """`{section: {key: Parameter}}` of the gearbox file ("" is the top level, "stage" a
+    `[[stage]]` table)."""
+    out: dict = {}
+    for p in REGISTRY.values():
+        if p.key is not None:
+            out.setdefault(p.section, {}).setdefault(p.key, p)
+    return out
+
+
+def apply(gearbox, op, values: dict):
+    """`(gearbox, op)` with the human `values` {name: value} set (traceable)."""
+    for n, v in values.items():
+        gearbox, op = get(n).apply(gearbox, op, v)
+    return gearbox, op
+
+
+def filter_spec(gearbox, op, names) -> tuple:
+    """Boolean pytree over `(gearbox, op)`, True at the leaves that the parameters `names`
+    set: for `eqx.partition((gearbox, op), spec)`, so an optimiser or `jax.grad` sees only
+    those leaves. Found by setting each parameter to another value and comparing leaves."""
+    base = (gearbox, op)
+    mask = jax.tree.map(lambda _: False, base)
+    for n in names:
+        p = get(n)
+        v = float(p.value(gearbox, op))
+        other = p.apply(gearbox, op, v * 0.5 + 0.25 * (p.hi - p.lo if p.hi is not None else 1.0) * 0.01 + 1e-3)
+        changed = jax.tree.map(lambda a, b: not np.array_equal(np.asarray(a), np.asarray(b)), base, other)
+        mask = jax.tree.map(lambda m, c: m or c, mask, changed)
+    return mask
