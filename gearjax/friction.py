@@ -272,11 +272,6 @@ class XuKahramanEHL(AbstractFrictionModel):
         # the same number as the base method; one kernel with the coefficient (tanh_quotient)
         return tanh_quotient(q, v_s / self.v_eps)
 
-    def pair_loads(self, u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0):
-        # the base method's numbers, with the derivative written out (`ehl_pair_loads`)
-        return ehl_pair_loads(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0,
-                              self.v_eps)
-
     def segment_loads(self, mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness,
                       eta0):
         # the base method's numbers, with the derivative summed per segment (`ehl_segment_loads`)
@@ -289,28 +284,6 @@ def _ehl_points(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, rough
     mu = xu_kahraman_mu_of(kin, eta0, roughness)
     qm = tanh_quotient((w * dl) * mu, kin.v_s / v_eps)
     return kin, mu, qm
-
-
-@jax.custom_jvp
-def ehl_pair_loads(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0, v_eps):
-    """`XuKahramanEHL(v_eps).pair_loads(...)` (see `AbstractFrictionModel.pair_loads`) with
-    a hand-written forward derivative (JVP; reverse mode transposes it).
-
-    The values are those of the composition `kinematics_at`, `xu_kahraman_mu_of`,
-    `tanh_quotient`. The derivative is the chain rule of that composition in logarithmic
-    form, `d log mu = sum_k c_k dz_k / z_k` over the factors z_k of the coefficient
-    (tests/test_friction.py compares it with JAX's own derivative of the composition, every
-    argument, 1e-12). Why write it out: JAX's derivative of the composition reuses each
-    division, square root and exponential of the coefficient, and XLA:CPU does not
-    duplicate such values into several kernels, so under `jax.jacfwd` the coefficient of
-    one evaluation split into about 40 kernels; here the tangent reads only the
-    coefficient and recomputes the rest (benchmarks/README.md, "Batch scaling, operations,
-    gradient, compile").
-    """
-    _, _, qm = _ehl_points(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0, v_eps)
-    rho_p = L_AC + u
-    axes = tuple(range(1, jnp.ndim(qm)))
-    return jnp.sum(qm, axis=axes), jnp.sum(qm * rho_p, axis=axes)
 
 
 def _nz(t):
@@ -451,25 +424,6 @@ def _point_partials(primals, kin, mu):
             qs * l_g - qd * rho_g)
 
 
-def _ehl_pair_loads_jvp(primals, tangents):
-    tangents = tuple(map(_nz, tangents))
-    kin, mu, qm = _ehl_points(*primals)
-    axes = tuple(range(1, jnp.ndim(qm)))
-    out = (jnp.sum(qm, axis=axes), jnp.sum(qm * kin.rho_p, axis=axes))
-    dqm = _point_tangent(primals, kin, mu, tangents)
-    if dqm is None:
-        return out, (jnp.zeros_like(out[0]), jnp.zeros_like(out[1]))
-    dqm = jnp.broadcast_to(dqm, jnp.broadcast_shapes(jnp.shape(dqm), qm.shape))
-    drho_p = _sum(tangents[5], tangents[0])  # L_AC, u
-    dtp = _sum(dqm * kin.rho_p, _mul(qm, drho_p))
-    # one reduction of both sums
-    d = jnp.sum(jnp.stack([dqm, jnp.broadcast_to(dtp, dqm.shape)]), axis=tuple(a + 1 for a in axes))
-    return out, (d[0], d[1])
-
-
-ehl_pair_loads.defjvp(_ehl_pair_loads_jvp, symbolic_zeros=True)
-
-
 def segment_points(mid, half, length, nodes, weights):
     """Gauss points of segments: `u = mid + half x_g` (m) and the length each point stands
     for, `dl = length w_g` (m); shapes S + (G,) from the segment shape S."""
@@ -552,15 +506,17 @@ def ehl_segment_loads(mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_be
     in m, shape (P, F)), with a hand-written forward derivative (JVP; reverse mode
     transposes it).
 
-    The values are those of `ehl_pair_loads` at the segments' Gauss points. The derivative
-    is arranged for XLA:CPU: the partial derivatives of the two sums with respect to the
-    segment inputs, the load per length and the shaft speeds are summed over the Gauss
-    points of each segment in one variadic reduction, computed from the primal values
-    alone; the tangent is a handful of products per segment. Under `jax.jacfwd` no
-    expensive per-point value is read through the broadcast along the tangent axis, which
-    made each such value a kernel of its own (`ehl_pair_loads`, benchmarks/README.md).
-    The roughness enters through a factor of the sums; tangents of the geometry, the
-    modulus, the viscosity and `v_eps` use the per-point chain rule of `ehl_pair_loads`.
+    The values are those of `AbstractFrictionModel.pair_loads` at the segments' Gauss
+    points. The derivative is the chain rule of that composition in logarithmic form,
+    `d log mu = sum_k c_k dz_k / z_k` over the factors z_k of the coefficient, arranged
+    for XLA:CPU: the partial derivatives of the two sums with respect to the segment
+    inputs, the load per length and the shaft speeds are summed over the Gauss points of
+    each segment in one variadic reduction, computed from the primal values alone; the
+    tangent is a handful of products per segment. Under `jax.jacfwd` no expensive
+    per-point value is read through the broadcast along the tangent axis, which would make
+    each such value a kernel of its own (benchmarks/README.md). The roughness enters
+    through a factor of the sums; tangents of the geometry, the modulus, the viscosity and
+    `v_eps` use the per-point chain rule (`_point_tangent`).
     tests/test_friction.py compares every argument's derivative with JAX's derivative of
     the composition (1e-12, under `jvp`, `jacfwd` and `grad`).
     """

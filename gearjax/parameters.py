@@ -59,7 +59,9 @@ class Parameter:
     (None: not fitted, e.g. the operating point, which calibration targets fix);
     `fit_range` the interval of "logit"; `start_floor` the smallest start value of a fit
     (a bounded map has no slope at its bound); `determined_se` the standard error in the
-    unconstrained coordinate under which a fit calls the parameter determined.
+    unconstrained coordinate under which a fit calls the parameter determined;
+    `relative`: a factor on values of the gearbox as given (its value there is 1 by
+    definition, and it has no file key).
     """
 
     name: str
@@ -83,6 +85,7 @@ class Parameter:
     fit_range: tuple | None = None
     start_floor: float = 0.0
     determined_se: float = 0.5
+    relative: bool = False
 
     @property
     def traced(self) -> bool:
@@ -336,7 +339,8 @@ def _entries() -> dict:
         Parameter("bearing_damping_ratio", "damping ratio of each body-on-bearing mode, c = 2 zeta sqrt(k m)", "-",
                   0.0, 1.0, section="bearings", key="damping_ratio", default=0.05),
         Parameter("bearing_stiffness_scale", "factor on every bearing stiffness of the gearbox (relative: 1 is the "
-                  "gearbox as given; no file key)", "-", 0.0, 1e3, lo_open=True, **_bearing_scale(), fit="log"),
+                  "gearbox as given; no file key)", "-", 0.0, 1e3, lo_open=True, **_bearing_scale(), fit="log",
+                  relative=True),
         Parameter("motor_inertia_kgm2", "drive motor rotor inertia", "kg m^2", 0.0, 1e5, lo_open=True, section="motor",
                   key="inertia_kgm2", kind="pos", required=True, **_gb_leaf(lambda g: g.motor.inertia), fit="log"),
         Parameter("controller_bandwidth_hz", "bandwidth of the motor's PI speed controller (0: no feedback)", "Hz",

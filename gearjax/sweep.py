@@ -192,12 +192,11 @@ class Runner:
         s = settings
         hs, sbs = tuple(range(1, s.harmonics + 1)), tuple(range(1, s.sidebands + 1))
         shafts = gearbox_sideband_shafts(gearbox)
-        setters = [_parameter(n) for n in self.names]
+        for n in self.names:
+            _parameter(n)
 
         def one(v):
-            g, o = gearbox, op
-            for i, p in enumerate(setters):
-                g, o = p.apply(g, o, v[i])
+            g, o = parameters.apply(gearbox, op, dict(zip(self.names, v)))
             # the fused equations of motion, the faster form under vmap (benchmarks/README.md)
             r = simulate(g, o, duration=s.duration, settle=s.settle, dt=s.dt, throw=False, form="fused")
             ml = mesh_lines(r, harmonics=hs, sidebands=sbs, sideband_shafts=shafts)

@@ -11,7 +11,6 @@ from gearjax.friction import (
     AbstractFrictionModel,
     contact_kinematics,
     effective_modulus,
-    ehl_pair_loads,
     ehl_segment_loads,
     kinematics_at,
     segment_points,
@@ -152,11 +151,27 @@ def _pair_load_points(thesis):
     return tuple(jnp.asarray(a) for a in args), rng
 
 
-def test_ehl_pair_loads_derivative_equals_autodiff_of_the_composition(thesis):
-    """The hand-written JVP of `ehl_pair_loads` against JAX's derivative of the same
-    composition (the base `pair_loads`), point by point, for each argument alone (the
-    others symbolic zeros), for all at once, under jax.jacfwd (batched tangents) and in
-    reverse mode; and the two agree on the summed layout of the vector field."""
+def _benchmark_pair_loads():
+    """`ehl_pair_loads` of benchmarks/derivative_forms.py: the library's per-point chain
+    rule (`friction._point_tangent`, which `ehl_segment_loads` uses for the tangents of
+    the geometry, the material and the oil) applied at every Gauss point."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "derivative_forms.py"
+    spec = importlib.util.spec_from_file_location("derivative_forms", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.ehl_pair_loads
+
+
+def test_per_point_chain_rule_equals_autodiff_of_the_composition(thesis):
+    """The per-point chain rule (through the benchmark's `ehl_pair_loads`) against JAX's
+    derivative of the same composition (the base `pair_loads`), point by point, for each
+    argument alone (the others symbolic zeros), for all at once, under jax.jacfwd (batched
+    tangents) and in reverse mode; and the two agree on the summed layout of the vector
+    field."""
+    ehl_pair_loads = _benchmark_pair_loads()
     args, rng = _pair_load_points(thesis)
 
     def ref(*a):

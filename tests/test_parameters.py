@@ -1,0 +1,174 @@
+"""The parameter registry: every name the gearbox file, the command line, sweeps and
+calibration accept is in it, with one unit and one bound, and each entry round-trips
+through all four (the gearbox file's value reads back through the registry, under `jit`
+where the value is traced)."""
+
+import argparse
+
+import equinox as eqx
+import jax
+import numpy as np
+import pytest
+
+import gearjax as gj
+from gearjax import parameters as P
+from gearjax.calibrate import Problem
+from gearjax.cli import _load, main
+from gearjax.io import GearboxFileError, gearbox_from_dict, read_gearbox_file, set_values
+from gearjax.sweep import SweepError, plan
+from gearjax.targets import targets_from_rows
+
+BASE = read_gearbox_file()
+GB, OP = gj.load_gearbox()
+TRACED = P.traced()
+FITTABLE = P.fittable()
+
+
+def other_value(p):
+    """A valid value of `p` different from the thesis gearbox's."""
+    v = float(p.value(GB, OP))
+    new = v * 1.1 if v != 0 else 0.05
+    assert p.check(new) is not None and new != v
+    return new
+
+
+def test_every_entry_has_one_unit_and_one_bound():
+    assert len(set(P.REGISTRY)) == len(P.REGISTRY)
+    for n, p in P.REGISTRY.items():
+        assert p.name == n and p.unit and p.description
+        assert p.kind in P.KINDS
+        if p.traced or p.kind in ("int", "num", "pos"):
+            assert p.lo is not None and p.hi is not None and p.lo < p.hi, n
+        if p.fit == "logit":
+            assert p.lo <= p.fit_range[0] < p.fit_range[1] <= p.hi, n
+        if p.stage in (1, 2):  # the stage's twin and the both-stage entry say the same
+            base = n.rsplit("_", 1)[0]
+            twin, both = P.REGISTRY[f"{base}_{3 - p.stage}"], P.REGISTRY[base]
+            assert (twin.unit, twin.lo, twin.hi, twin.fit) == (p.unit, p.lo, p.hi, p.fit)
+            assert (both.unit, both.lo, both.hi, both.fit, both.key) == (p.unit, p.lo, p.hi, p.fit, None)
+
+
+def test_the_gearbox_files_keys_are_the_registrys():
+    """Every key of the embedded file is a registry key, and a key that is not raises."""
+    schema = P.file_schema()
+    for k in BASE:
+        assert k in schema[""] or k in schema, k
+    for sec, table in BASE.items():
+        if isinstance(table, dict):
+            assert set(table) <= set(schema[sec]), sec
+    for st in BASE["stage"]:
+        assert set(st) <= set(schema["stage"])
+    d = set_values(BASE, {})
+    d["stage"][0]["wear_depth_um"] = 10.0  # a key of earlier versions: the message names its successor
+    with pytest.raises(GearboxFileError, match="wear_depth_um is now wear_ratio"):
+        gearbox_from_dict(d)
+
+
+@pytest.mark.parametrize("name", [n for n in TRACED if P.get(n).key is not None or P.get(n).stage == 0])
+def test_round_trip_through_the_file_and_the_cli(name):
+    p = P.get(name)
+    v = other_value(p)
+    gb, op = gearbox_from_dict(set_values(BASE, {name: v}))
+    assert float(p.value(gb, op)) == pytest.approx(v, rel=1e-12)
+    if p.stage == 0:  # both stages, one value
+        for j in (1, 2):
+            assert float(P.get(f"{name}_{j}").value(gb, op)) == pytest.approx(v, rel=1e-12)
+    args = argparse.Namespace(command="geometry", config=None, set=[f"{name}={v!r}"])
+    gb_cli, op_cli = _load(args)
+    assert float(p.value(gb_cli, op_cli)) == pytest.approx(v, rel=1e-12)
+    # every other leaf is as it was (by path: a breakage severity adds the breakage's leaf)
+    new = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_flatten_with_path((gb, op))[0]}
+    old = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_flatten_with_path((GB, OP))[0]}
+    changed = {k for k in old if not np.array_equal(np.asarray(new[k]), np.asarray(old[k]))}
+    assert len(changed) <= 2 and len(new) - len(old) in (0, 1, 2), changed
+
+
+@pytest.mark.parametrize("name", [n for n in P.REGISTRY if not P.get(n).traced and P.get(n).key is not None])
+def test_file_only_entries_are_accepted_by_the_file_and_the_cli(name):
+    """Values fixed when the gearbox is built (tooth numbers, geometry, strings, arrays):
+    the file takes them and `--set` writes them in, and sweeps and fits refuse them."""
+    p = P.get(name)
+    table = BASE if p.section == "" else (BASE["stage"][p.stage - 1] if p.section == "stage" else BASE[p.section])
+    v = table.get(p.key, p.default)
+    if v is None:
+        pytest.skip(f"{name} is derived when absent (no value to write back)")
+    gearbox_from_dict(set_values(BASE, {name: v}))
+    with pytest.raises(SweepError, match="cannot be swept"):
+        plan(grid={name: [1.0]})
+    with pytest.raises(ValueError, match="cannot be fitted"):
+        Problem(GB, _targets(), name)
+
+
+def _targets():
+    rows = [{"speed_rpm": 1485.0, "load_nm": 316.0, "oil_temp_c": 60.0, "stage": 1, "harmonic": 1, "sideband": 0,
+             "amplitude": 1.0}]
+    return targets_from_rows(rows, "registry test")
+
+
+def _check_set(p, gb, op, v, rel=1e-12):
+    if p.relative:  # a factor on the gearbox as given: the leaves it sets are scaled by v
+        spec = P.filter_spec(GB, OP, [p.name])
+        for new, old, on in zip(jax.tree.leaves((gb, op)), jax.tree.leaves((GB, OP)), jax.tree.leaves(spec)):
+            np.testing.assert_allclose(np.asarray(new), v * np.asarray(old) if on else np.asarray(old), rtol=rel)
+    else:
+        assert float(p.value(gb, op)) == pytest.approx(v, rel=rel)
+
+
+@pytest.mark.parametrize("name", TRACED)
+def test_round_trip_through_a_sweep_point(name):
+    """`sweep` validates the name and bounds (`plan`) and sets each point with
+    `parameters.apply`, traced under `jit`."""
+    p = P.get(name)
+    v = other_value(p)
+    pl = plan(grid={name: [v]})
+    assert pl.names == (name,) and pl.values[0, 0] == v
+    gb, op = jax.jit(lambda x: P.apply(GB, OP, {name: x}))(v)
+    _check_set(p, gb, op, v)
+    with pytest.raises(SweepError, match=f"{name} = .* is not allowed: it must lie in"):
+        plan(grid={name: [p.hi * 2 + 1]})
+
+
+@pytest.mark.parametrize("name", FITTABLE)
+def test_round_trip_through_a_calibration(name):
+    """A calibration of `name` maps a value to its unconstrained coordinate and back, and
+    its model (traced under `jit`) carries it."""
+    p = P.get(name)
+    v = other_value(p)
+    prob = Problem(GB, _targets(), name)
+    theta = prob.theta_of({name: v})
+    assert float(prob.physical(theta)[name]) == pytest.approx(v, rel=1e-9)
+    _check_set(p, jax.jit(prob.model)(theta), OP, v, rel=1e-9)
+    assert prob.start[name] >= p.start_floor
+
+
+def test_not_fitted_entries_are_the_operating_point_and_derived_ones():
+    not_fitted = [n for n in TRACED if n not in FITTABLE]
+    assert set(not_fitted) == {"speed_rpm", "load_nm", "oil_temp_c", "oil_thermal_expansion_per_k"}
+
+
+def test_filter_spec_partitions_exactly_the_set_leaves():
+    spec = P.filter_spec(GB, OP, ["wear_ratio_1", "mesh_damping_ratio", "speed_rpm"])
+    diff, _ = eqx.partition((GB, OP), spec)
+    got = {jax.tree_util.keystr(k) for k, leaf in jax.tree_util.tree_flatten_with_path(diff)[0]}
+    assert got == {"[0].stages[0].wear_depth", "[0].stages[0].damping_ratio", "[0].stages[1].damping_ratio",
+                   "[1].speed"}
+
+
+def test_cli_lists_the_registry(capsys):
+    import json
+
+    main(["parameters", "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in rows] == list(P.REGISTRY)
+    assert {r["name"] for r in rows if r["sweep"]} == set(TRACED)
+
+
+def test_unknown_and_misused_names_say_what_is_allowed():
+    with pytest.raises(ValueError, match="unknown parameter 'wear'; known parameters: .*wear_ratio_1"):
+        P.get("wear")
+    with pytest.raises(GearboxFileError, match="bearing_stiffness_scale is not a key of the gearbox file"):
+        set_values(BASE, {"bearing_stiffness_scale": 2.0})
+    with pytest.raises(ValueError, match="teeth_pinion_1 is fixed when the gearbox is built"):
+        P.get("teeth_pinion_1").apply(GB, OP, 20)
+    np.testing.assert_allclose(P.get("bearing_stiffness_scale").apply(GB, OP, 2.0)[0].bearings[2].stiffness,
+                               2 * np.asarray(GB.bearings[2].stiffness))
