@@ -1,14 +1,12 @@
-"""The EHL friction's derivative in three forms, side by side in one process: the cost of
+"""The EHL friction's derivative in two forms, side by side in one process: the cost of
 a forward run, of `jax.jacfwd` and of `jax.grad` of the 2nd stage-1 harmonic with respect
 to (damping ratio, stiffness density, wear depth), thesis gearbox, RK4 at dt = 5 us.
 
 - `segment` (the default `XuKahramanEHL`): `friction.ehl_segment_loads`, the partial
   derivatives summed over each segment's Gauss points in one XLA kernel;
-- `point`: the hand-written per-point tangent (`ehl_pair_loads` below, built from the
-  library's per-point chain rule), through the base `segment_loads`;
 - `autodiff`: JAX's own derivative of the composition (the base `pair_loads`).
 
-All three give the same numbers; their derivatives agree to rounding (printed). Compile
+Both give the same numbers; their derivatives agree to rounding (printed). Compile
 time is kept apart; each timing is the best of `--repeats` calls, the forms interleaved.
 
     python benchmarks/derivative_forms.py [--settle 0.02] [--duration 0.08] [--repeats 3] [--quick] [--json OUT]
@@ -32,57 +30,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from batch_and_gradient import with_params  # noqa: E402
 
 import gearjax as gj  # noqa: E402
-
-# the benchmark measures the library's internals: its per-point chain rule
-from gearjax.friction import (  # noqa: E402
-    AbstractFrictionModel,  # noqa: E402
-    _ehl_points,
-    _mul,
-    _nz,
-    _point_tangent,
-    _sum,
-)
-
-
-@jax.custom_jvp
-def ehl_pair_loads(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0, v_eps):
-    """`XuKahramanEHL(v_eps).pair_loads(...)` with a hand-written per-point forward
-    derivative (the library's per-point chain rule, `friction._point_tangent`, applied at
-    every Gauss point rather than summed per segment)."""
-    _, _, qm = _ehl_points(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0, v_eps)
-    rho_p = L_AC + u
-    axes = tuple(range(1, jnp.ndim(qm)))
-    return jnp.sum(qm, axis=axes), jnp.sum(qm * rho_p, axis=axes)
-
-
-def _ehl_pair_loads_jvp(primals, tangents):
-    tangents = tuple(map(_nz, tangents))
-    kin, mu, qm = _ehl_points(*primals)
-    axes = tuple(range(1, jnp.ndim(qm)))
-    out = (jnp.sum(qm, axis=axes), jnp.sum(qm * kin.rho_p, axis=axes))
-    dqm = _point_tangent(primals, kin, mu, tangents)
-    if dqm is None:
-        return out, (jnp.zeros_like(out[0]), jnp.zeros_like(out[1]))
-    dqm = jnp.broadcast_to(dqm, jnp.broadcast_shapes(jnp.shape(dqm), qm.shape))
-    drho_p = _sum(tangents[5], tangents[0])  # L_AC, u
-    dtp = _sum(dqm * kin.rho_p, _mul(qm, drho_p))
-    # one reduction of both sums
-    d = jnp.sum(jnp.stack([dqm, jnp.broadcast_to(dtp, dqm.shape)]), axis=tuple(a + 1 for a in axes))
-    return out, (d[0], d[1])
-
-
-ehl_pair_loads.defjvp(_ehl_pair_loads_jvp, symbolic_zeros=True)
-
-
-class PointEHL(gj.XuKahramanEHL):
-    """`XuKahramanEHL` with the per-point hand-written derivative (`ehl_pair_loads`)."""
-
-    def pair_loads(self, u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0):
-        return ehl_pair_loads(u, dl, w, omega_p, omega_g, L_AC, L_CB, cos_beta_b, e_eff, roughness, eta0,
-                              self.v_eps)
-
-    def segment_loads(self, *args):
-        return AbstractFrictionModel.segment_loads(self, *args)
+from gearjax.friction import AbstractFrictionModel  # noqa: E402
 
 
 class AutodiffEHL(gj.XuKahramanEHL):
@@ -92,7 +40,7 @@ class AutodiffEHL(gj.XuKahramanEHL):
         return AbstractFrictionModel.segment_loads(self, *args)
 
 
-FORMS = {"segment": gj.XuKahramanEHL, "point": PointEHL, "autodiff": AutodiffEHL}
+FORMS = {"segment": gj.XuKahramanEHL, "autodiff": AutodiffEHL}
 
 
 def main(argv=None):

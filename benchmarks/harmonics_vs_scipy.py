@@ -1,6 +1,6 @@
 """gearjax against the NumPy/SciPy reference at equal accuracy of the 1x-3x mesh harmonics.
 
-The quantity the issue names: the amplitudes of the first three mesh harmonics of both
+The quantity a user compares: the amplitudes of the first three mesh harmonics of both
 stages in the sensor signal, read by `gj.mesh_line_amplitudes` from the same samples
 (the last `--duration` seconds of a run of `--settle + --duration` seconds from the
 friction-free static equilibrium, EHL friction on, sampled at 50 kHz). Error: the largest

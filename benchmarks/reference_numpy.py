@@ -1,7 +1,7 @@
 """Independent NumPy/SciPy implementation of the gearjax model: the correctness oracle and
 the speed baseline (what a user would write instead).
 
-Written from ../shared/PHYSICS.md, not from gearjax's code: it shares only the parameter
+Written from the model's description (docs/model/), not from gearjax's code: it shares only the parameter
 values (`params_from_gearbox` reads floats out of a `gearjax.Gearbox`). Differences by
 design, so that agreement means something:
 
@@ -26,7 +26,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 XU_B = (-8.916465, 1.03303, 1.036077, -0.354068, 2.812084, -0.100601, 0.752755, -0.390958, 0.620305)
-RHO_MIN, PH_MIN, VE_MIN = 0.5e-3, 1e6, 1e-3  # PHYSICS.md 4 guards (same values as gearjax)
+RHO_MIN, PH_MIN, VE_MIN = 0.5e-3, 1e6, 1e-3  # docs/model/friction.md guards (same values as gearjax)
 
 
 @dataclass
@@ -57,7 +57,7 @@ class Stage:
     n_pairs: int
 
     def geometry(self):
-        """PHYSICS.md 1."""
+        """docs/model/geometry.md."""
         at = math.atan(math.tan(self.alpha_n) / math.cos(self.beta))
         rp = self.z_p * self.m_n / (2 * math.cos(self.beta))
         rg = self.z_g * self.m_n / (2 * math.cos(self.beta))
@@ -217,7 +217,7 @@ class Reference:
             Tg += (q * rg).sum()
         return F, Ff, Tp, Tg
 
-    # -- equations of motion (PHYSICS.md 5) ---------------------------------------------
+    # -- equations of motion (docs/model/dynamics.md) ---------------------------------------------
     def rhs(self, t, y):
         th, thd, eint = y[:18], y[18:36], y[36]
         p = self.p

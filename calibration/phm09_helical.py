@@ -1,4 +1,4 @@
-"""Calibrate a model of the PHM 2009 helical test gearbox on its recordings (issue 6).
+"""Calibrate a model of the PHM 2009 helical test gearbox on its recordings.
 
 1. Targets: the 1x-3x mesh harmonics of both stages (orders 16, 32, 48 and 8, 24; the
    stage-2 2x line, order 16, coincides with stage-1 1x and is left out) of the
@@ -9,7 +9,7 @@
    there) to them, with a Gaussian prior of sd `--stiffness-prior-sd` (default 0.3) on
    each stiffness density ratio to its ISO 6336 value (without it, stage-1 stiffness runs
    to 45x ISO, undetermined, and the fit is no better: RMS 17.5 dB), and a prior of
-   `--damping-prior` (default 0.065 +- 0.03, the typical range 0.03-0.1 of PHYSICS.md 3)
+   `--damping-prior` (default 0.065 +- 0.03, the typical range 0.03-0.1 of docs/model/stiffness.md)
    on the damping ratio (with the stiffness prior alone it runs to 1.7, an overdamped mesh,
    and stage-2 stiffness to 0.015x ISO, all flagged undetermined, RMS 9.0 dB).
 3. Hold those, add a rectangular breakage on the 24T pinion of stage 2 and fit its

@@ -1,5 +1,5 @@
 """Synthetic calibration: targets made by the model at known parameters, with measurement
-noise, then fitted from the default start (issue 6; the same case as
+noise, then fitted from the default start (the same case as
 tests/test_calibrate.py::test_synthetic_recovery_from_the_default_start).
 
 Truth: mesh damping 0.065, stiffness density x1.06 (stage 1) and x0.95 (stage 2) of the

@@ -1,4 +1,4 @@
-"""Thesis trends (PHYSICS.md 8; thesis 5.11 and 6.8-6.9) on the embedded thesis gearbox.
+"""Thesis trends (docs/model/validation.md; thesis 5.11 and 6.8-6.9) on the embedded thesis gearbox.
 
 Runs uniform wear of the stage-1 pinion at 0-10 % of L_CD in 2 % steps and one broken
 stage-1 pinion tooth at 0/20/40 % severity for each breakage mode and each friction
@@ -14,8 +14,7 @@ model (none, constant = mean of EHL, EHL), and writes
 
     python calibration/thesis_trends.py [--duration 1.0] [--out calibration/results]
 
-Each sweep is one compiled, vmapped simulation (`gearjax.experiments`). On the 2-core
-development machine the full run takes about 3 minutes.
+Each sweep is one compiled, vmapped simulation (`gearjax.sweep`).
 """
 
 from __future__ import annotations
@@ -30,17 +29,18 @@ import numpy as np
 
 import gearjax as gj
 from gearjax.dynamics import friction_model
-from gearjax.experiments import breakage_sweep, stiffness_harmonic, wear_sweep
-from gearjax.faults import MODES, ToothBreakage, mesh_stiffness_curve, with_breakage
+from gearjax.faults import MODES, ToothBreakage, mesh_stiffness_curve, stiffness_harmonic, with_breakage
 
 WEAR = [0.0, 0.02, 0.04, 0.06, 0.08, 0.10]
 SEVERITY = [0.0, 0.2, 0.4]
 FRICTION = ("none", "constant", "ehl")
 
 
-def as_rows(lines):
-    """(n, 2 stages x 3 harmonics) and (n, 2 x 3 x lower/upper) numpy arrays."""
-    return np.asarray(lines.harmonics), np.asarray(lines.sidebands[..., 0, :])
+def lines(gb, op, name, values, duration):
+    """(n, 2 stages x 3 harmonics) and (n, 2 x 3 x lower/upper) numpy arrays of a
+    one-parameter sweep, 0.3 s settling + `duration` per point."""
+    ds = gj.sweep(gb, op, grid={name: values}, settings=gj.Settings(duration=duration, settle=0.3), progress=False)
+    return ds.harmonic_amplitude.values, ds.sideband_amplitude.values[..., 0, :]
 
 
 def table(title, labels, h, s):
@@ -69,13 +69,13 @@ def main(argv=None):
           "settling, dt = 5 us, sensor = line-of-action acceleration of pinion 1, m/s^2). S1/S2 = stage 1/2; "
           "sidebands of stage 1 at 1x-3x f_m1 +- f_r1 (lo/up).", ""]
     print("wear sweep (EHL) ...", flush=True)
-    h, s = as_rows(wear_sweep(gb, op, WEAR, duration=args.duration))
+    h, s = lines(gb, op, "wear_ratio_1", WEAR, args.duration)
     results["wear"] = {"harmonics": h.tolist(), "sidebands": s.tolist(),
                        "stiffness_harmonics_stage1": [[float(stiffness_harmonic(gb.stages[0], i, r)) for i in (1, 2, 3)]
                                                       for r in WEAR]}
     md += table("Uniform wear of the stage-1 pinion (EHL friction)", [f"wear {100 * r:.0f} %" for r in WEAR], h, s)
     md += ["Analytic relative amplitude of the stage-1 mesh-stiffness harmonics "
-           "(`gearjax.experiments.stiffness_harmonic`):", "", "| wear | 1x | 2x | 3x |", "|---|---|---|---|"]
+           "(`gearjax.faults.stiffness_harmonic`):", "", "| wear | 1x | 2x | 3x |", "|---|---|---|---|"]
     md += [f"| {100 * r:.0f} % | " + " | ".join(f"{v:.2e}" for v in row) + " |"
            for r, row in zip(WEAR, results["wear"]["stiffness_harmonics_stage1"])] + [""]
     print(f"  done at {time.time() - t0:.0f} s", flush=True)
@@ -84,7 +84,8 @@ def main(argv=None):
         g = eqx.tree_at(lambda g: g.friction, gb, friction_model(fname, gb, op))
         for mode in MODES:
             print(f"breakage {mode}, friction {fname} ...", flush=True)
-            h, s = as_rows(breakage_sweep(g, op, SEVERITY, mode, duration=args.duration))
+            h, s = lines(with_breakage(g, ToothBreakage(0.0, mode), 1), op, "breakage_severity_1", SEVERITY,
+                         args.duration)
             results["breakage"][f"{mode}/{fname}"] = {"harmonics": h.tolist(), "sidebands": s.tolist()}
             md += table(f"Breakage of one stage-1 pinion tooth: {mode}, friction {fname}"
                         + (f" (mu = {float(g.friction.mu):.4f})" if fname == "constant" else ""),

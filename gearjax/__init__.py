@@ -23,10 +23,9 @@ from .contact import pair_positions as pair_positions  # noqa: E402
 from .dynamics import friction_model as friction_model  # noqa: E402
 from .dynamics import mean_friction_coefficient as mean_friction_coefficient  # noqa: E402
 from .dynamics import with_mesh_stiffness as with_mesh_stiffness  # noqa: E402
-from .experiments import breakage_sweep as breakage_sweep  # noqa: E402
-from .experiments import wear_sweep as wear_sweep  # noqa: E402
 from .faults import ToothBreakage as ToothBreakage  # noqa: E402
 from .faults import mesh_stiffness_curve as mesh_stiffness_curve  # noqa: E402
+from .faults import stiffness_harmonic as stiffness_harmonic  # noqa: E402
 from .faults import with_breakage as with_breakage  # noqa: E402
 from .faults import with_wear as with_wear  # noqa: E402
 from .friction import ConstantFriction as ConstantFriction  # noqa: E402

@@ -1,7 +1,7 @@
 """Higher-order spectra (thesis 3.2.4.2): the conventional bispectrum and bicoherence
 (Eqs 3.26, 3.30) and the modulation signal bispectrum (MSB) and its coherence
 (Eqs 3.31-3.35), estimated by averaging over Hann-windowed segments with overlap
-(PHYSICS.md 7: 70 % overlap; the thesis averages about 90 segments).
+(70 % overlap; the thesis averages about 90 segments; docs/model/signals.md).
 
 Spectral coefficients are amplitude-scaled (`gearjax.spectrum.frame_dtft`: a sinusoid
 of amplitude A has |X| = A), so |B| has units of x^3 and |B_MS| units of x^4.

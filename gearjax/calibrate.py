@@ -56,8 +56,8 @@ def fitted_parameters(names) -> tuple:
         p = parameters.get(n)
         if not p.fittable:
             raise ValueError(f"{n} cannot be fitted ({p.description}): calibration targets fix the operating point, "
-                             f"and shape-setting values are fixed when the gearbox is built; fittable parameters: "
-                             f"{', '.join(parameters.fittable())}")
+                             "and shape-setting values are fixed when the gearbox is built; `gearjax parameters` marks "
+                             "the fittable ones")
         if n not in out:
             out.append(n)
     if not out:
@@ -163,9 +163,8 @@ class Problem:
         hs, sbs = tuple(range(1, self.H + 1)), tuple(range(1, self.K + 1))
 
         def one(op):
-            # vmapped over the operating points; the fused form: a jacfwd of 3 parameters vmapped
-            # over 2 points, 0.05 + 0.1 s, ran in 4.01 against 4.27 s per-stage and compiled in
-            # 19.2 against 27.1 s (2-core development machine)
+            # vmapped over the operating points; the fused form, the faster one to run and to
+            # compile under a vmapped jacfwd (benchmarks/README.md)
             r = simulate(gb, op, duration=s.duration, settle=s.settle, dt=s.dt, adjoint=adjoint, throw=False,
                          form="fused")
             ml = mesh_lines(r, harmonics=hs, sidebands=sbs)

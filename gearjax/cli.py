@@ -297,6 +297,11 @@ def main(argv=None):
     gearbox.add_argument("--set", action="append", metavar="NAME=VALUE",
                          help="set a gearbox-file value, as if the file said so (repeatable; names and units: gearjax "
                          "parameters; e.g. --set wear_ratio_1=0.05 --set breakage_severity_2=0.2)")
+    short = argparse.ArgumentParser(add_help=False)  # what each sweep point or fit evaluation simulates
+    short.add_argument("--duration", type=float, default=0.1, help="analysed duration per simulation (s, default 0.1)")
+    short.add_argument("--settle", type=float, default=0.05, help="discarded start-up per simulation (s, default 0.05)")
+    short.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
+    short.add_argument("--no-progress", action="store_true", help="no progress bar")
     p = sub.add_parser("parameters", help="the parameter registry: every name, unit, bound and file key")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_parameters)
@@ -320,7 +325,7 @@ def main(argv=None):
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_modes)
     p = sub.add_parser("sweep", help="simulate a grid of parameters (vmapped chunks, resumable, optional Dask)",
-                       parents=[gearbox],
+                       parents=[gearbox, short],
                        description="Cartesian sweep of the parameters given by --grid NAME=RANGE, RANGE "
                        "START:STOP:NUM (inclusive) or a list a,b,c, NAME any parameter that `gearjax parameters` marks "
                        "for sweeps, in its unit. Results (mesh harmonics, sidebands, RMS, status per point) go to a NetCDF "
@@ -338,10 +343,6 @@ def main(argv=None):
                    "measured speed-up)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from OUT.parts")
     p.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
-    p.add_argument("--duration", type=float, default=0.1, help="analysed duration per point (s, default 0.1)")
-    p.add_argument("--settle", type=float, default=0.05, help="discarded start-up per point (s, default 0.05)")
-    p.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("sweep-plot", help="plot harmonic and sideband amplitudes of a sweep file")
     p.add_argument("file", help="a file written by gearjax sweep")
@@ -349,7 +350,7 @@ def main(argv=None):
     p.add_argument("--out", required=True, help="output PNG")
     p.set_defaults(func=cmd_sweep_plot)
     p = sub.add_parser("calibrate", help="fit model parameters to measured line amplitudes",
-                       parents=[gearbox],
+                       parents=[gearbox, short],
                        description="Fit parameters of the gearbox (any that `gearjax parameters` marks for fits, "
                        "e.g. mesh_damping_ratio, stiffness_density_n_per_mm_um_1, wear_ratio_1) to target amplitudes "
                        "(a gearjax simulate/spectrum JSON report, {'reports': [...]}, {'targets': [...]} or CSV; see "
@@ -365,12 +366,8 @@ def main(argv=None):
                    help="targets under this factor times their floor are upper bounds (default 2)")
     p.add_argument("--load-nm", type=float, help="output-shaft load (N m) for spectrum reports that lack it")
     p.add_argument("--oil-temp-c", type=float, help="oil temperature (degC) for spectrum reports that lack it")
-    p.add_argument("--duration", type=float, default=0.1, help="analysed duration per evaluation (s, default 0.1)")
-    p.add_argument("--settle", type=float, default=0.05, help="discarded start-up per evaluation (s, default 0.05)")
-    p.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
     p.add_argument("--json", metavar="OUT", help="write the result as JSON to OUT")
     p.add_argument("--plot", metavar="OUT.png", help="plot measured against fitted amplitudes")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--cores", type=int, help="run on this many CPU cores (default: all the process may use; "
                    "gearjax.runtime, and benchmarks/README.md for the measured effect)")
     p.set_defaults(func=cmd_calibrate)

@@ -1,4 +1,4 @@
-"""Contact lines of a helical gear pair with uniform wear (PHYSICS.md section 2; thesis 5.5, 6.1).
+"""Contact lines of a helical gear pair with uniform wear (docs/model/contact.md; thesis 5.5, 6.1).
 
 A tooth pair i sits at transverse position `DL_i` along the path of contact (measured
 from the start of contact C). Its contact line is inclined at the base helix angle and
@@ -62,11 +62,6 @@ def pair_positions(s, p_bt, n_pairs: int, phase=0.0) -> Float[Array, " n"]:
     return jnp.mod(s + i * p_bt + phase, n_pairs * p_bt)
 
 
-def overlap(s, a1, a2, B):
-    """`ov(s; a1, a2) = max(0, min(s - a1, a2 - a1, B, a2 + B - s))` (m, transverse)."""
-    return jnp.maximum(0.0, jnp.minimum(jnp.minimum(s - a1, a2 - a1), jnp.minimum(B, a2 + B - s)))
-
-
 def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None = None, n_gauss: int = 2
                      ) -> Segments:
     """Segments of each pair's contact line inside the transverse interval [a1, a2].
@@ -117,7 +112,7 @@ def contact_line_lengths(DL, geom, wear_depth, spur: bool, b, wear_depth_gear=0.
                          ) -> Float[Array, " n"]:
     """Contact-line length of each pair, `L_i = ov(DL_i; delta, L_CD)/sin(beta_b)` (m).
 
-    Thesis Eq 5.22-5.23 and 6.2 in the corrected form of PHYSICS.md section 2, with the
+    Thesis Eq 5.22-5.23 and 6.2 in the corrected form of docs/model/contact.md, with the
     active interval of `active_interval` and the broken part removed by `keep`.
     """
     a1, a2 = active_interval(geom, wear_depth, wear_depth_gear)

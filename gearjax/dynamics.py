@@ -1,4 +1,4 @@
-"""The 18-DOF equations of motion (PHYSICS.md section 5; thesis Eqs 5.57-5.74 corrected).
+"""The 18-DOF equations of motion (docs/model/dynamics.md; thesis Eqs 5.57-5.74 corrected).
 
 State (37 values): `q` (18 DOF, rotations relative to the nominal rotation
 `phi_k = theta_k - Omega_k t` then translations x, y, z of p1, g1, p2, g2), `v = dq/dt`
@@ -269,7 +269,7 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None):
 
     def stage_sums(x):  # (P,) pair values -> (2,) per-stage sums, by slices: a product with a
         # stage indicator is rewritten to a dot product under vmap and in forward mode, which
-        # XLA:CPU hands to a library call (4.6 against 2.3 s for a jacfwd; benchmarks/README.md)
+        # XLA:CPU hands to a library call, twice as slow under jacfwd (benchmarks/README.md)
         return jnp.stack([jnp.sum(x[:n1]), jnp.sum(x[n1:])])
 
     def deflection(x):

@@ -198,3 +198,15 @@ def gearbox_sideband_shafts(gearbox) -> tuple:
         if st.breakage is not None and st.breakage.gear == "gear":
             shafts[j] = j + 1
     return tuple(shafts)
+
+
+def stiffness_harmonic(stage, h: int, wear_ratio=0.0):
+    """Analytic amplitude of the h-th mesh harmonic of `L_sum(t)` (and so of the mesh
+    stiffness) relative to its mean, for uniform wear ratio r (helical, no breakage):
+    `2 |sinc(h (1 - r) eps_a) sinc(h eps_b)|` (normalised sinc). The contact-line length
+    of a pair is the convolution of a window of the active length `(1 - r) L_CD` with one
+    of `B`, and the pairs repeat every base pitch. It explains which mesh harmonics wear
+    raises and which it lowers (agrees with the sampled `faults.mesh_stiffness_curve` to
+    1e-4 relative; test_faults)."""
+    g = stage.geometry()
+    return 2.0 * jnp.abs(jnp.sinc(h * (1.0 - wear_ratio) * g.eps_a) * jnp.sinc(h * g.eps_b))

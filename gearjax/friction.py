@@ -1,5 +1,5 @@
 """Tooth friction: oil viscosity, EHL kinematics, friction coefficient models and the
-friction force / torques of a stage (PHYSICS.md section 4; thesis 5.7; Xu, Kahraman,
+friction force / torques of a stage (docs/model/friction.md; thesis 5.7; Xu, Kahraman,
 Anderson & Maddock 2007, J. Tribology 129:779).
 """
 
@@ -20,7 +20,7 @@ from .contact import gauss_rule
 # Xu et al. (2007) regression coefficients b1..b9 (the thesis rounds them).
 XU_B = np.array([-8.916465, 1.03303, 1.036077, -0.354068, 2.812084, -0.100601, 0.752755, -0.390958, 0.620305])
 
-RHO_MIN = 0.5e-3  # m: clamp of the radii of curvature near the base circles (PHYSICS.md 4)
+RHO_MIN = 0.5e-3  # m: clamp of the radii of curvature near the base circles (docs/model/friction.md)
 PH_MIN = 1e6  # Pa: floor of the Hertz pressure (unloaded contact)
 VE_MIN = 1e-3  # m/s: floor of the entrainment speed (V_e^b6 with b6 < 0)
 
@@ -32,7 +32,7 @@ class Oil(eqx.Module):
     `density15`: density at 15 degC (kg/m^3); `expansion`: volumetric thermal expansion
     coefficient (1/K) used for `rho(T) = density15 (1 - expansion (T - 15 degC))`
     (6.5e-4 1/K, typical of mineral oils; it makes EP 320 read 94 mPa s at 60 degC,
-    the value quoted in PHYSICS.md 4).
+    the value of docs/model/friction.md).
     """
 
     nu40: float = 320e-6
@@ -196,8 +196,7 @@ class AbstractFrictionModel(eqx.Module):
     sharply near the pitch point and near the base circle of the 13-tooth pinion, so
     2 points put the stage-2 2x mesh harmonic 13 % off the converged (8-point) value,
     3 points 3.3 %, 4 points 1.1 %, 6 points 0.4 % (all 1x-3x harmonics of both stages,
-    thesis gearbox, 1 s; benchmarks/README.md, which also has the cost: 7.4 us per RK4
-    step with 4 points on the 2-core development machine, `benchmarks/forward_step.py`)."""
+    thesis gearbox, 1 s; benchmarks/README.md, which also has the cost per step)."""
 
     v_eps: eqx.AbstractVar[float]
 
@@ -526,7 +525,7 @@ def ehl_segment_loads(mid, half, length, w, omega_p, omega_g, L_AC, L_CB, cos_be
 
 def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_g, normal_force,
                    l_sum, e_eff, eta0, roughness):
-    """Friction force and torques of one stage (PHYSICS.md 4; thesis Eq 5.42-5.51 corrected).
+    """Friction force and torques of one stage (docs/model/friction.md; thesis Eq 5.42-5.51 corrected).
 
     `w = F_n / L_sum` (normal load per unit length, total N over total L, fixing thesis
     Eq 5.42), `F_f = sum_i w int mu sg dl`, `T_fp = sum_i w int mu sg rho_p dl`,

@@ -253,9 +253,11 @@ class OperatingPoint(eqx.Module):
 
     @classmethod
     def from_human(cls, speed_rpm=1485.0, load_nm=316.0, oil_temp_c=60.0):
-        """Build from rpm, N m and degC (validated)."""
-        V.in_range("speed_rpm", speed_rpm, 0.0, 20000.0, "rpm", lo_open=True)
-        V.in_range("load_nm", load_nm, 0.0, 1e5, "N m")
-        V.in_range("oil_temp_c", oil_temp_c, -30.0, 150.0, "degC")
+        """Build from rpm, N m and degC, validated against the bounds of the parameter
+        registry (`gearjax.parameters`)."""
+        from .parameters import get
+
+        for name, v in (("speed_rpm", speed_rpm), ("load_nm", load_nm), ("oil_temp_c", oil_temp_c)):
+            get(name).check(v)
         return cls(speed=speed_rpm * 2 * math.pi / 60.0, load_torque=float(load_nm),
                    oil_temperature=oil_temp_c + 273.15)

@@ -1,4 +1,4 @@
-"""Involute helical gear geometry of one stage (PHYSICS.md section 1; thesis 5.3, Table 5-1).
+"""Involute helical gear geometry of one stage (docs/model/geometry.md; thesis 5.3, Table 5-1).
 
 All lengths in metres, angles in radians. Functions are pure JAX and differentiable with
 respect to every float parameter of the stage; tooth numbers are static integers.
@@ -63,7 +63,7 @@ def inverse_involute(value, guess, iterations: int = 12):
 
 
 def stage_geometry(stage) -> StageGeometry:
-    """Compute the geometry of a `GearStage` (PHYSICS.md section 1).
+    """Compute the geometry of a `GearStage` (docs/model/geometry.md).
 
     `alpha_t = atan(tan(alpha_n)/cos(beta))`, `r = z m_n/(2 cos beta)`, `r_b = r cos(alpha_t)`,
     `beta_b = asin(sin(beta) cos(alpha_n))`, working pressure angle from the involute
@@ -107,7 +107,7 @@ def stage_geometry(stage) -> StageGeometry:
 
 
 def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carrier=None):
-    """Reject impossible geometry (PHYSICS.md section 1).
+    """Reject impossible geometry (docs/model/geometry.md).
 
     Eagerly raises `ValueError`; under `jit` attaches `eqx.error_if` to `carrier`
     (returned; use it). Checks: tip radius above base radius, no interference

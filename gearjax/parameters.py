@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-N_PER_MM_UM = 1e9  # 1 N/(mm um) = 1e9 N/m^2
+from .stiffness import N_PER_MM_UM
 
 #: the file's value kinds (`io` checks them): int, num (finite number), pos (> 0),
 #: str, hand ("LH"/"RH"), stiff (number > 0 or "iso"), list3, list4x3, weights
@@ -135,7 +135,7 @@ class Parameter:
             return a + (b - a) * jax.nn.sigmoid(theta)
         if self.fit == "linear":
             return theta
-        raise ValueError(f"{self.name} is not fitted ({self.description}); fittable: {', '.join(fittable())}")
+        raise ValueError(f"{self.name} is not fitted ({self.description}) (`gearjax parameters` marks the fittable ones)")
 
     def to_theta(self, value) -> float:
         """Unconstrained coordinate of the human `value`."""
@@ -148,7 +148,7 @@ class Parameter:
             return math.log(x / (1.0 - x))
         if self.fit == "linear":
             return v
-        raise ValueError(f"{self.name} is not fitted ({self.description}); fittable: {', '.join(fittable())}")
+        raise ValueError(f"{self.name} is not fitted ({self.description}) (`gearjax parameters` marks the fittable ones)")
 
 
 # ---------------------------------------------------------------------------- accessors
@@ -392,10 +392,14 @@ REGISTRY: dict[str, Parameter] = _entries()
 
 
 def get(name: str) -> Parameter:
-    """The registry entry `name`. **Raises** `ValueError` listing the known names."""
+    """The registry entry `name`. **Raises** `ValueError` naming the closest known names."""
     if name not in REGISTRY:
-        raise ValueError(f"unknown parameter {name!r}; known parameters: {', '.join(REGISTRY)} "
-                         "(gearjax.parameters, or `gearjax parameters` on the command line)")
+        import difflib
+
+        near = [n for n in REGISTRY if name and name in n][:8] or difflib.get_close_matches(name, REGISTRY, 6, 0.6)
+        hint = f"; did you mean {', '.join(near)}?" if near else ""
+        raise ValueError(f"unknown parameter {name!r}{hint} (`gearjax parameters` lists them all, with their units "
+                         "and bounds)")
     return REGISTRY[name]
 
 
@@ -414,8 +418,10 @@ def file_schema() -> dict:
     `[[stage]]` table)."""
     out: dict = {}
     for p in REGISTRY.values():
-        if p.key is not None:
-            out.setdefault(p.section, {}).setdefault(p.key, p)
+        if p.key is not None and p.key not in out.get(p.section, {}):
+            if p.section == "stage":  # one entry for both stages' tables, described without a stage
+                p = dataclasses.replace(p, name=p.key, stage=None, description=_STAGE[p.key]["description"])
+            out.setdefault(p.section, {})[p.key] = p
     return out
 
 

@@ -44,15 +44,9 @@ class RK4Unrolled(diffrax.AbstractSolver):
     """`RK4` with its four stages written out instead of diffrax's tableau loop: the same
     steps and the same cubic Hermite dense output, up to the order of the rounding
     (tests/test_dynamics.py: translations within 2.3e-15 and rates within 1.1e-12 of their
-    largest values after 0.05 s). `simulate(solver="rk4")` uses it unless `adjoint="reverse"`: under
-    `jax.grad` its reverse pass is slower (a 0.15 s gradient 4.07 against 3.06 s, 22.5
-    against 16.3 s to compile). Measured against the tableau form
-    (thesis gearbox, EHL, 2-core development machine, benchmarks/README.md): one trajectory
-    8.2 against 11.4 us per step in diffrax's loop; `jax.jacfwd` of 3 parameters over
-    0.15 s 1.65 against 2.12 s, vmapped over 2 operating points 3.92 against 4.41 s, with
-    3-4 s more compile time (14.4 against 11.7 s, 17.0 against 13.1 s). An earlier
-    version of the vector field made the same trade worse (10 s more compile, no gain), so
-    the tableau form was the default before."""
+    largest values after 0.05 s). `simulate(solver="rk4")` uses it unless `adjoint="reverse"`:
+    it is faster per step forward and in forward mode, while under `jax.grad` its reverse
+    pass is the slower one (benchmarks/README.md has the measurements)."""
 
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
@@ -193,14 +187,12 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     presets the speed controller's integral (`dynamics.initial_state`), which shortens
     the start-up transient; `init="static"` starts friction-free (v = 0, integral 0).
     `adjoint`: how derivatives go through the solver. "auto" (default): for runs that are
-    not differentiated; RK4 steps with its stages written out (`RK4Unrolled`, 1.4x faster
-    per step), and `jax.grad` still works, through diffrax's checkpointed adjoint, but
-    1.3-1.9x slower than with "reverse" (0.15 s and 1.3 s runs). "reverse": for
-    `jax.grad`; the same checkpointed adjoint with diffrax's tableau RK4, whose reverse
-    pass is the cheaper one (a 0.15 s gradient: 3.06 against 4.07 s). "forward": diffrax
+    not differentiated; RK4 steps with its stages written out (`RK4Unrolled`, the faster
+    form per step); `jax.grad` still works, through diffrax's checkpointed adjoint, but
+    slower than with "reverse". "reverse": for `jax.grad`; the same checkpointed adjoint
+    with diffrax's tableau RK4, whose reverse pass is the cheaper one. "forward": diffrax
     `ForwardMode`, for `jax.jacfwd` / `jax.jvp` (the calibration's Jacobian), with
-    `RK4Unrolled` (1.65 against 2.12 s for 3 parameters over 0.15 s). The same numbers to
-    rounding in every case (`RK4Unrolled`). Measured on the 2-core development machine,
+    `RK4Unrolled`. The same numbers to rounding in every case; the timings are in
     benchmarks/README.md.
     `form` of the equations of motion, the same numbers to 1e-11 either way:
     "fused" evaluates both stages' contact points as one array (`generalized_forces`),

@@ -1,5 +1,5 @@
 """Mesh stiffness, mesh damping and two estimators of the stiffness density k_l
-(PHYSICS.md section 3; thesis 5.4, Eq 5.33-5.34; ISO 6336-1:2019 clause 9;
+(docs/model/stiffness.md; thesis 5.4, Eq 5.33-5.34; ISO 6336-1:2019 clause 9;
 Tian 2004; Wu, Zuo & Parey 2008; Sainsot, Velex & Duverger 2004).
 """
 
@@ -100,9 +100,10 @@ def tooth_compliance(rho, r_b, z, x, alpha_n, alpha_t, r_f, r_int, E, nu, cut_at
     foundation (Sainsot et al. 2004). Plane-strain slice of unit width, `L = 1`.
 
     The tooth half angle on the base circle is `alpha_2 = pi/(2z) + 2 x tan(alpha_n)/z +
-    inv(alpha_t)` (PHYSICS.md writes it without the profile-shift term, i.e. x = 0).
+    inv(alpha_t)` (the design notes this model was written from give it without the profile-shift
+    term, i.e. for x = 0).
     When the root circle lies above the base circle the upper limit is cut at
-    `alpha_r = alpha_2 - tan(acos(r_b/r_f))` (PHYSICS.md 3) unless `cut_at_root=False`
+    `alpha_r = alpha_2 - tan(acos(r_b/r_f))` (docs/model/stiffness.md) unless `cut_at_root=False`
     (then the involute is integrated down to the base circle, a longer, softer tooth).
     """
     alpha_2 = np.pi / (2 * z) + 2 * x * jnp.tan(alpha_n) / z + involute(alpha_t)

@@ -88,8 +88,9 @@ def _parameter(name) -> parameters.Parameter:
     except ValueError as e:
         raise SweepError(str(e)) from None
     if not p.traced:
-        raise SweepError(f"{name} cannot be swept: it is fixed when the gearbox is built ({p.description}); sweepable "
-                         f"parameters: {', '.join(parameters.traced())}")
+        raise SweepError(f"{name} cannot be swept: it is fixed when the gearbox is built ({p.description}); change it "
+                         "in the gearbox file or with --set, or sweep a parameter that `gearjax parameters` marks "
+                         "for sweeps")
     return p
 
 

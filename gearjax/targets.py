@@ -1,4 +1,4 @@
-"""Calibration targets: measured mesh-harmonic and sideband amplitudes (issue 6, part 1).
+"""Calibration targets: measured mesh-harmonic and sideband amplitudes .
 
 A target is one line amplitude at one operating point: stage (1 or 2), harmonic i (>= 1),
 sideband j (0 = the harmonic itself, -k / +k = the k-th lower / upper sideband

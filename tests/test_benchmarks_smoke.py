@@ -77,8 +77,8 @@ def test_calibration_time_quick(tmp_path):
 def test_derivative_forms_quick(tmp_path):
     out = load("derivative_forms").main(["--quick", "--json", str(tmp_path / "d.json")])
     assert {(r["form"], r["mode"]) for r in out["rows"]} == {
-        (f, m) for f in ("segment", "point", "autodiff") for m in ("forward", "jacfwd", "grad")}
-    # the three forms of the EHL derivative differentiate the same function
+        (f, m) for f in ("segment", "autodiff") for m in ("forward", "jacfwd", "grad")}
+    # the two forms of the EHL derivative differentiate the same function
     assert all(r["max_rel_diff_vs_autodiff"] < 1e-9 for r in out["rows"])
 
 

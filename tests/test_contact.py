@@ -48,7 +48,7 @@ def test_mean_contact_length(thesis, stage_index, wear_ratio):
     if wear_ratio == 0.0:
         assert expected == pytest.approx(float(g.eps_a * s.b / jnp.cos(g.beta_b)), rel=1e-12)
         ripple = (float(L.max()) - float(L.min())) / 2 / expected
-        # PHYSICS.md 2: about +-1.3 % (stage 1) and +-7 % (stage 2)
+        # docs/model/contact.md: about +-1.3 % (stage 1) and +-7 % (stage 2)
         assert ripple == pytest.approx([0.013, 0.07][stage_index], rel=0.25)
 
 

@@ -1,5 +1,5 @@
 """Tooth faults (wear on either gear, breakage), friction-model comparison, linear modal
-analysis, and the thesis trends (PHYSICS.md 8) as the corrected model gives them."""
+analysis, and the thesis trends (docs/model/validation.md) as the corrected model gives them."""
 
 import json
 
@@ -13,13 +13,13 @@ import gearjax as gj
 from gearjax.cli import main
 from gearjax.contact import contact_line_lengths, mean_contact_length, pair_positions
 from gearjax.dynamics import friction_model, mean_friction_coefficient
-from gearjax.experiments import breakage_sweep, stiffness_harmonic, wear_sweep
 from gearjax.faults import (
     MODES,
     ToothBreakage,
     breakage_keep,
     effective_roughness,
     mesh_stiffness_curve,
+    stiffness_harmonic,
     tooth_in_mesh,
     with_breakage,
     with_wear,
@@ -200,7 +200,7 @@ def test_modes(linear):
     f = md.frequency_hz
     assert np.all(np.diff(f) >= 0) and f[0] > 0
     assert 10 < f[1] < 20  # the first flexible (drive-train torsion) mode, 15.4 Hz
-    assert 7e3 < f[-1] < 20e3  # PHYSICS.md 6: highest ~7-20 kHz
+    assert 7e3 < f[-1] < 20e3  # the design notes' range of the highest mode, 7-20 kHz (12.1 kHz: docs/model/numerics.md)
     np.testing.assert_allclose(md.shapes.T @ lm.M @ md.shapes, np.eye(18), atol=1e-9)
     np.testing.assert_allclose(md.energy.sum(axis=0), 1.0)
     # the modal (proportional-damping) estimate against the exact damped poles, modes with zeta < 0.1:
@@ -266,27 +266,34 @@ def test_cli_modes_json(capsys):
 
 
 
+def _sweep_lines(gb, op, name, values):
+    """Harmonics (n, stage, harmonic) and sidebands (n, stage, harmonic, order, side) of a
+    one-parameter sweep, 0.3 s + 1 s per point."""
+    ds = gj.sweep(gb, op, grid={name: values}, settings=gj.Settings(duration=1.0, settle=0.3), progress=False)
+    assert np.all(ds.status.values == 0)
+    return ds.harmonic_amplitude.values, ds.sideband_amplitude.values
+
+
 @pytest.fixture(scope="module")
 def wear_lines(thesis):
     gb, op = thesis
     ratios = [0.0, 0.02, 0.04, 0.06, 0.08, 0.10]
     # 1 s analysed: with 0.5 s the small stage-2 3x line (1191 Hz, at the stage-1 sensor) reads
     # up to 2.4 % off depending on the window, which would hide the comparison below
-    return ratios, wear_sweep(gb, op, ratios, duration=1.0, settle=0.3)
+    return ratios, _sweep_lines(gb, op, "wear_ratio_1", ratios)
 
 
 @pytest.mark.slow
 def test_wear_trends(thesis, wear_lines):
-    """PHYSICS.md 8 (thesis 6.8-6.9) expects the 2nd and 3rd stage-1 harmonics and the
+    """The thesis (6.8-6.9) expects the 2nd and 3rd stage-1 harmonics and the
     stage-1 sidebands to rise with wear. The corrected model gives (README, model notes):
     the stiffness excitation at harmonic h scales with |sinc(h (1 - r) eps_a)|, so with
     eps_a = 1.669 the 3rd harmonic rises from its zero near r = 0 and the 2nd falls toward
     its zero at r = 10 %; and uniform wear, the same on every tooth, adds no shaft-order
     modulation, so the sidebands stay at the window-leakage level."""
     gb, _ = thesis
-    ratios, ml = wear_lines
-    h = np.asarray(ml.harmonics)
-    s = np.asarray(ml.sidebands[..., 0, :])
+    ratios, (h, s) = wear_lines
+    s = s[..., 0, :]
     k = [np.asarray([float(stiffness_harmonic(gb.stages[0], i, r)) for r in ratios]) for i in (2, 3)]
     assert np.all(np.diff(k[0]) < 0) and np.all(np.diff(k[1]) > 0)  # the analytic excitation
     assert np.all(np.diff(h[:, 0, 2]) > 0), h[:, 0, 2]  # 3x f_m1 rises monotonically (0.19 -> 2.8 m/s^2)
@@ -303,9 +310,8 @@ def test_breakage_trends(thesis, mode):
     by a few per cent only (thesis: 1x slightly down, 2x and 3x up). 1 s records: with
     0.5 s the Hann leakage of the harmonics (6e-4 m/s^2) hides the healthy sidebands."""
     gb, op = thesis
-    ml = breakage_sweep(gb, op, [0.0, 0.2, 0.4], mode, duration=1.0, settle=0.3)
-    h = np.asarray(ml.harmonics)
-    s = np.asarray(ml.sidebands[..., 0, :])
+    h, s = _sweep_lines(with_breakage(gb, ToothBreakage(0.0, mode), 1), op, "breakage_severity_1", [0.0, 0.2, 0.4])
+    s = s[..., 0, :]
     # every stage-1 sideband, 1x-3x, lower and upper; measured 150x to 11000x over all modes and friction models
     assert np.all(s[1:, 0] > 10 * s[0, 0]), s[:, 0] / s[0, 0]
     assert np.max(np.abs(h[1:, 0] / h[0, 0] - 1)) < 0.15  # measured at most 8.6 % (EHL, triangular)

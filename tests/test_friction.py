@@ -24,7 +24,7 @@ def test_viscosity_catalogue_points():
     oil = gj.Oil()
     assert float(oil.kinematic_viscosity(313.15)) == pytest.approx(320e-6, rel=1e-10)
     assert float(oil.kinematic_viscosity(373.15)) == pytest.approx(23.5e-6, rel=1e-10)
-    # PHYSICS.md 4: EP 320 at 60 degC ~ 94 cP
+    # docs/model/friction.md: EP 320 at 60 degC ~ 94 cP
     assert float(oil.dynamic_viscosity(333.15)) * 1e3 == pytest.approx(94, abs=1.0)
     # monotone decreasing with temperature
     T = jnp.linspace(280, 400, 50)
@@ -63,7 +63,7 @@ def test_ehl_zero_at_pitch_and_sign_reversal(thesis):
 
 def test_ehl_magnitudes_in_physics_md_ranges(thesis):
     gb, op = thesis
-    # PHYSICS.md 4: stage 1 mu = 0.025-0.057, stage 2 ~0.05-0.08 (max along the path), 10 % allowance
+    # the design notes' expected ranges: stage 1 mu = 0.025-0.057, stage 2 ~0.05-0.08 (max along the path), 10 % allowance
     _, _, mu1, _ = mu_along_path(gb, op, 0)
     _, _, mu2, _ = mu_along_path(gb, op, 1)
     assert 0.025 <= float(mu1.max()) <= 0.057 * 1.1
@@ -125,100 +125,6 @@ def test_tanh_quotient_equals_tanh():
     np.testing.assert_allclose(dz[near], 1.0 / np.cosh(z[inner][near]) ** 2, rtol=1e-14, atol=0)
 
 
-def _pair_load_points(thesis):
-    """Inputs of `pair_loads`, one point per "pair" (shape (N, 1)) so that the outputs are
-    the points' own loads and no sum cancels: Gauss points along stage 1's path and beyond
-    its ends (clamped radii), unloaded points, points of zero length, and a point within
-    1e-15 m/s of the pitch point (zero coefficient)."""
-    gb, op = thesis
-    s, g = gb.stages[0], gb.stages[0].geometry()
-    rng = np.random.default_rng(7)
-    N = 48
-    col = lambda x: np.asarray(x, dtype=float).reshape(N, 1)  # noqa: E731
-    u = rng.uniform(-1e-3, float(g.L_CD) + 1e-3, N)
-    wp = rng.uniform(100.0, 200.0, N)
-    wg = wp * s.z_p / s.z_g
-    L_AC, L_CB = float(g.L_AC), float(g.L_AB - g.L_AC)
-    u[0] = (wg[0] * L_CB - wp[0] * L_AC) / (wp[0] + wg[0])  # pitch point
-    dl = rng.uniform(0.0, 3e-3, N)
-    dl[1:3] = 0.0
-    w = rng.uniform(1e4, 3e5, N)
-    w[3:5] = 0.0
-    e_eff = effective_modulus(s.young_modulus, s.poisson_ratio, s.young_modulus, s.poisson_ratio)
-    args = (col(u), col(dl), col(w), col(wp), col(wg), col(np.full(N, L_AC)), col(np.full(N, L_CB)),
-            col(np.full(N, float(jnp.cos(g.beta_b)))), col(np.full(N, float(e_eff))), col(np.full(N, s.roughness)),
-            np.float64(gb.oil.dynamic_viscosity(op.oil_temperature)), np.float64(0.01))
-    return tuple(jnp.asarray(a) for a in args), rng
-
-
-def _benchmark_pair_loads():
-    """`ehl_pair_loads` of benchmarks/derivative_forms.py: the library's per-point chain
-    rule (`friction._point_tangent`, which `ehl_segment_loads` uses for the tangents of
-    the geometry, the material and the oil) applied at every Gauss point."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "derivative_forms.py"
-    spec = importlib.util.spec_from_file_location("derivative_forms", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.ehl_pair_loads
-
-
-def test_per_point_chain_rule_equals_autodiff_of_the_composition(thesis):
-    """The per-point chain rule (through the benchmark's `ehl_pair_loads`) against JAX's
-    derivative of the same composition (the base `pair_loads`), point by point, for each
-    argument alone (the others symbolic zeros), for all at once, under jax.jacfwd (batched
-    tangents) and in reverse mode; and the two agree on the summed layout of the vector
-    field."""
-    ehl_pair_loads = _benchmark_pair_loads()
-    args, rng = _pair_load_points(thesis)
-
-    def ref(*a):
-        return AbstractFrictionModel.pair_loads(gj.XuKahramanEHL(v_eps=a[-1]), *a[:-1])
-
-    for r, n in zip(ref(*args), ehl_pair_loads(*args)):
-        assert float(jnp.max(jnp.abs(r))) > 1e-3  # loaded (N, N m): not a vacuous comparison
-        np.testing.assert_allclose(n, r, rtol=1e-14, atol=0)
-    assert float(ref(*args)[0][0]) == 0.0  # the pitch point
-    tangents = tuple(jnp.asarray(rng.normal(size=jnp.shape(a))) * (jnp.abs(a) + 1e-9) for a in args)
-
-    def close(a, b, what):
-        scale = float(jnp.max(jnp.abs(b)))
-        assert scale > 0.0, what
-        assert float(jnp.max(jnp.abs(a - b))) <= 1e-12 * scale, what
-
-    for k in range(len(args)):
-        def one(f, k=k):
-            return lambda x: f(*args[:k], x, *args[k + 1:])
-        _, t_ref = jax.jvp(one(ref), (args[k],), (tangents[k],))
-        _, t_new = jax.jvp(one(ehl_pair_loads), (args[k],), (tangents[k],))
-        for a, b in zip(t_new, t_ref):
-            close(a, b, f"argument {k}")
-    _, t_ref = jax.jvp(ref, args, tangents)
-    _, t_new = jax.jvp(ehl_pair_loads, args, tangents)
-    for a, b in zip(t_new, t_ref):
-        close(a, b, "all arguments")
-    # batched tangents (jax.jacfwd) with respect to the load and the speeds
-    jac = [jax.jacfwd(lambda w, wp, f=f: f(args[0], args[1], w, wp, *args[4:])[1], argnums=(0, 1))(args[2], args[3])
-           for f in (ref, ehl_pair_loads)]
-    for a, b in zip(jax.tree_util.tree_leaves(jac[1]), jax.tree_util.tree_leaves(jac[0])):
-        close(a, b, "jacfwd")
-    g_ref = jax.grad(lambda a: jnp.sum(ref(*a)[1]) + jnp.sum(ref(*a)[0]))(args)
-    g_new = jax.grad(lambda a: jnp.sum(ehl_pair_loads(*a)[1]) + jnp.sum(ehl_pair_loads(*a)[0]))(args)
-    for k, (a, b) in enumerate(zip(g_new, g_ref)):
-        close(a, b, f"grad {k}")
-    # the same points as 6 pairs x 2 flanks x 4 Gauss points, summed per pair
-    lay = tuple(a.reshape(6, 2, 4) if jnp.ndim(a) else a for a in args)
-    lay_t = tuple(t.reshape(6, 2, 4) if jnp.ndim(t) else t for t in tangents)
-    _, t_ref = jax.jvp(ref, lay, lay_t)
-    _, t_new = jax.jvp(ehl_pair_loads, lay, lay_t)
-    _, t_pts = jax.jvp(ref, args, tangents)
-    for a, b, p in zip(t_new, t_ref, t_pts):
-        scale = float(jnp.max(jnp.sum(jnp.abs(p.reshape(6, 8)), axis=1)))  # the size of the summed terms
-        assert float(jnp.max(jnp.abs(a - b))) <= 1e-12 * scale
-
-
 def _segment_load_inputs(thesis):
     """Inputs of `segment_loads` for 10 pairs x 2 flanks of stage 1: segments inside the
     path, Gauss points beyond its ends (clamped radii), empty segments, unloaded pairs, a
@@ -259,7 +165,7 @@ def test_ehl_segment_loads_derivative_equals_autodiff_of_the_composition(thesis)
     args, rng = _segment_load_inputs(thesis)
     G = 4
 
-    def ref(*a):  # the composition with JAX's own derivative (the base pair_loads, not ehl_pair_loads)
+    def ref(*a):  # the composition with JAX's own derivative (the base pair_loads)
         u, dl = segment_points(a[0], a[1], a[2], *gauss_rule(G))
         ex = (x[..., None] for x in a[3:11])
         return AbstractFrictionModel.pair_loads(gj.XuKahramanEHL(v_eps=a[-1], n_gauss=G), u, dl, *ex, a[11])

@@ -19,7 +19,7 @@ def test_thesis_geometry_matches_physics_md(thesis):
     gb, _ = thesis
     g1, g2 = (s.geometry() for s in gb.stages)
     deg, mm = math.degrees, 1e3
-    # PHYSICS.md section 1 checked values
+    # docs/model/geometry.md checked values
     assert deg(g1.alpha_t) == pytest.approx(22.2197, abs=1e-4)
     assert deg(g2.alpha_t) == pytest.approx(20.4829, abs=1e-4)
     assert float(g1.r_bp) * mm == pytest.approx(37.663, abs=1e-3)

@@ -22,7 +22,7 @@ def test_thesis_defaults(thesis):
     assert float(op.oil_temperature) == pytest.approx(333.15)
     assert float(gb.motor.inertia) == 0.129
     assert isinstance(gb.friction, gj.XuKahramanEHL)
-    # ISO-derived stiffness density ~1.1e10 N/m^2 (PHYSICS.md 3)
+    # ISO-derived stiffness density ~1.1e10 N/m^2 (docs/model/stiffness.md)
     for s in gb.stages:
         assert float(s.stiffness_density) == pytest.approx(1.1e10, rel=0.05)
 

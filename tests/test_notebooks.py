@@ -1,4 +1,4 @@
-"""The research notebooks (issue 8) run top to bottom: each is executed (outputs not
+"""The research notebooks run top to bottom: each is executed (outputs not
 written back) and fails the test on any error. `notebooks/execute.py` stores the outputs."""
 
 import importlib.util

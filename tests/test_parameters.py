@@ -164,7 +164,7 @@ def test_cli_lists_the_registry(capsys):
 
 
 def test_unknown_and_misused_names_say_what_is_allowed():
-    with pytest.raises(ValueError, match="unknown parameter 'wear'; known parameters: .*wear_ratio_1"):
+    with pytest.raises(ValueError, match="unknown parameter 'wear'; did you mean wear_ratio_1, wear_ratio_2, wear_ratio"):
         P.get("wear")
     with pytest.raises(GearboxFileError, match="bearing_stiffness_scale is not a key of the gearbox file"):
         set_values(BASE, {"bearing_stiffness_scale": 2.0})

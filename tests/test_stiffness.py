@@ -9,7 +9,7 @@ from gearjax.stiffness import equivalent_mass, potential_energy_stiffness
 def test_iso6336_thesis_stage1(thesis):
     gb, _ = thesis
     iso = gj.iso6336_stiffness(gb.stages[0])
-    # PHYSICS.md 3: c_gamma_alpha = 20.1 N/(mm um) for stage 1
+    # docs/model/stiffness.md: c_gamma_alpha = 20.1 N/(mm um) for stage 1
     assert float(iso["c_gamma_alpha"]) / 1e9 == pytest.approx(20.1, abs=0.05)
     s = gb.stages[0]
     g = s.geometry()
@@ -21,7 +21,7 @@ def test_iso6336_thesis_stage1(thesis):
 def test_iso6336_thesis_stage2(thesis):
     gb, _ = thesis
     iso = gj.iso6336_stiffness(gb.stages[1])
-    # PHYSICS.md 3 quotes 17.4 N/(mm um); the formula with the thesis geometry gives 17.7
+    # the design notes quoted 17.4 N/(mm um) (docs/model/validation.md); the formula with the thesis geometry gives 17.7
     # (x = +-0.154; 17.70 with x = 0 too), within 2 %: see the README's model notes.
     assert float(iso["c_gamma_alpha"]) / 1e9 == pytest.approx(17.4, rel=0.02)
     assert float(iso["k_l"]) == pytest.approx(1.1e10, rel=0.05)
@@ -38,7 +38,7 @@ def test_potential_energy_estimate(thesis):
         # single-pair stiffness is highest mid-path and lower at both ends of the path
         mid = k_pair[k_pair.size // 2]
         assert float(mid) > float(k_pair[0]) and float(mid) > float(k_pair[-1])
-        # plausibility against ISO: PHYSICS.md expects "about half of c'_th". Measured on
+        # plausibility against ISO: the design notes expected "about half of c'_th". Measured on
         # the thesis gearbox: k_pair / c'_th = 0.50-0.74 (stage 1) and 0.55-0.86 (stage 2)
         # cut at the root circle, 0.39-0.58 and 0.49-0.78 down to the base circle.
         for k in (k_pair, k_long):

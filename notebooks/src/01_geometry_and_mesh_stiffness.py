@@ -81,10 +81,10 @@ fig.tight_layout()
 # %% [markdown]
 # Which mesh harmonics wear raises and which it lowers follows from the shape of `L_sum`:
 # the h-th harmonic of the stiffness is `2 |sinc(h (1 - r) eps_a) sinc(h eps_b)|` of its mean
-# (`gj.experiments.stiffness_harmonic`, checked against the sampled curve in the tests).
+# (`gj.stiffness_harmonic`, checked against the sampled curve in the tests).
 
 # %%
-from gearjax.experiments import stiffness_harmonic
+from gearjax.faults import stiffness_harmonic
 
 r = np.linspace(0.0, 0.10, 21)
 fig, axes = plt.subplots(1, 2, figsize=(12, 3.5))

@@ -1,7 +1,7 @@
 # %% [markdown]
 # # 05 Calibration: which parameters do mesh-harmonic amplitudes determine?
 #
-# Gradient-based calibration with `gearjax.calibrate` (issue 6): first a design check with
+# Gradient-based calibration with `gearjax.calibrate`: first a design check with
 # `information` (the Gauss-Newton standard errors at a guess, before any fit) that shows the
 # mesh damping is only observable when a harmonic sits on a mesh resonance; then a
 # synthetic recovery (targets made by the model at known parameters with 3 % noise, fitted
