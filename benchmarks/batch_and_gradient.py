@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from forward_step import make_run  # noqa: E402
 
 import gearjax as gj  # noqa: E402
-from gearjax.dynamics import FORMS, build_model, static_equilibrium, vector_field  # noqa: E402
+from gearjax.model.dynamics import FORMS, build_model, static_equilibrium, vector_field  # noqa: E402
 
 
 def timed(f, *args):

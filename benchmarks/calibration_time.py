@@ -1,5 +1,5 @@
 """How long a 3-parameter fit takes: damping, stiffness density of stage 1 and stage-1 wear,
-fitted by Levenberg-Marquardt (`gearjax.calibrate.fit`) to 1x-3x harmonics of both stages
+fitted by Levenberg-Marquardt (`gearjax.workflows.calibrate.fit`) to 1x-3x harmonics of both stages
 at 1485 and 3590 rpm made by the model (3 % noise), from the default start.
 
     python benchmarks/calibration_time.py [--quick] [--json OUT]
@@ -23,9 +23,9 @@ import jax
 import numpy as np
 
 import gearjax as gj
-from gearjax.calibrate import Problem, fit
-from gearjax.simulate import Settings
-from gearjax.targets import targets_from_rows
+from gearjax.files.targets import targets_from_rows
+from gearjax.model.simulate import Settings
+from gearjax.workflows.calibrate import Problem, fit
 
 K1 = "stiffness_density_n_per_mm_um_1"
 

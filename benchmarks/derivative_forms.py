@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from batch_and_gradient import with_params  # noqa: E402
 
 import gearjax as gj  # noqa: E402
-from gearjax.friction import AbstractFrictionModel  # noqa: E402
+from gearjax.model.friction import AbstractFrictionModel  # noqa: E402
 
 
 class AutodiffEHL(gj.XuKahramanEHL):

@@ -10,7 +10,7 @@ nothing); the rows are not models to use.
 |---|---|
 | `ehl` | nothing: `XuKahramanEHL`, the default model |
 | `ehl_logs_free` | the five logarithms of the coefficient (`fast_log(x)` -> `0 x + 1`) |
-| `ehl_exps_free` | every `jnp.exp` of `gearjax.friction` (`-> 0 x + 1`): the three per point (the coefficient's two, the sign's) and the roughness term's one per pair |
+| `ehl_exps_free` | every `jnp.exp` of `gearjax.model.friction` (`-> 0 x + 1`): the three per point (the coefficient's two, the sign's) and the roughness term's one per pair |
 | `constant_mu` | the whole Xu-Kahraman coefficient (mu = 0.04), the path otherwise kept |
 | `constant_mu_sign_free` | and the smoothed sign's exponential (`tanh_quotient(q, z)` -> `q sign(z) / (1 + 0 z)`) |
 | `zero_loads` | and the per-point friction loads (the pair loads are zeros; contact segments and the load per length kept) |
@@ -50,7 +50,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from forward_step import make_run  # noqa: E402
 
 import gearjax as gj  # noqa: E402
-from gearjax import friction as fr  # noqa: E402
+from gearjax.model import friction as fr  # noqa: E402
 
 PIECE = {  # what the difference between a row and the next rung costs
     "ehl": "the Xu-Kahraman coefficient",
@@ -66,7 +66,7 @@ LADDER = ("ehl", "ehl_logs_free", "ehl_exps_free", "constant_mu", "constant_mu_s
 
 
 class _JnpFreeExp:
-    """`jax.numpy` with a free stand-in for `exp`, for `gearjax.friction` only."""
+    """`jax.numpy` with a free stand-in for `exp`, for `gearjax.model.friction` only."""
 
     def __getattr__(self, name):
         return getattr(jnp, name)

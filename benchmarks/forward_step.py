@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 import gearjax as gj
-from gearjax.dynamics import build_model, static_equilibrium, vector_field
+from gearjax.model.dynamics import build_model, static_equilibrium, vector_field
 
 
 def make_run(n_steps: int, dt: float = 5e-6, vector_field=vector_field):
@@ -71,8 +71,8 @@ def main(argv=None):
     # the same EHL step through diffrax's loop (saving every 4th step, as simulate does), with
     # the written-out RK4 that simulate uses and with diffrax's tableau RK4; then gj.simulate
     # itself (initial state, sampled accelerations and sensor signal included)
-    from gearjax.dynamics import initial_state
-    from gearjax.simulate import RK4, RK4Unrolled
+    from gearjax.model.dynamics import initial_state
+    from gearjax.model.simulate import RK4, RK4Unrolled
 
     def diffrax_run(solver):
         @jax.jit

@@ -1,5 +1,5 @@
 """Sweep throughput: simulations per second for an N-point wear sweep (default 64) through
-`gearjax.sweep` (vmapped chunks), against N sequential single runs in the same process,
+`gearjax.workflows.sweep` (vmapped chunks), against N sequential single runs in the same process,
 and through a 2-worker Dask `LocalCluster`, with and without `pin_workers` (one core per worker).
 
     python benchmarks/sweep_throughput.py [--points 64] [--chunk 16] [--duration 0.1]
@@ -24,9 +24,9 @@ import jax
 import numpy as np
 
 import gearjax as gj
-from gearjax.runtime import pin_workers
-from gearjax.simulate import Settings
-from gearjax.sweep import Runner, memory_per_point, sweep, warm_up
+from gearjax.model.simulate import Settings
+from gearjax.workflows.runtime import pin_workers
+from gearjax.workflows.sweep import Runner, memory_per_point, sweep, warm_up
 
 
 def rel_diff(a, b) -> float:
@@ -70,7 +70,7 @@ def main(argv=None):
     t_vmap = time.perf_counter() - t0
     assert run.traces == 1
     err = float(np.max(np.abs(ds.harmonic_amplitude.values - seq) / np.abs(seq)))
-    rows.append({"path": f"gearjax.sweep, vmap chunks of {a.chunk}", "seconds": t_vmap, "sims_per_s": a.points / t_vmap,
+    rows.append({"path": f"gearjax.workflows.sweep, vmap chunks of {a.chunk}", "seconds": t_vmap, "sims_per_s": a.points / t_vmap,
                  "max_rel_diff_vs_sequential": err})
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 

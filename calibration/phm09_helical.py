@@ -36,12 +36,12 @@ from pathlib import Path
 import numpy as np
 
 import gearjax as gj
-from gearjax.calibrate import Problem, fit
-from gearjax.faults import ToothBreakage, with_breakage
-from gearjax.plots import plot_calibration
-from gearjax.recording import load_recording, spectrum_analysis
-from gearjax.reports import calibration_report, lines_report
-from gearjax.targets import rows_from_report, targets_from_rows
+from gearjax.files.recording import load_recording, spectrum_analysis
+from gearjax.files.targets import rows_from_report, targets_from_rows
+from gearjax.model.faults import ToothBreakage, with_breakage
+from gearjax.workflows.calibrate import Problem, fit
+from gearjax.workflows.plots import plot_calibration
+from gearjax.workflows.reports import calibration_report, lines_report
 
 HERE = Path(__file__).resolve().parent
 DATA = HERE.parent.parent / "shared" / "data" / "phm09-helical"

@@ -23,9 +23,9 @@ import jax
 import numpy as np
 
 import gearjax as gj
-from gearjax.plots import plot_calibration
-from gearjax.reports import calibration_report
-from gearjax.targets import targets_from_rows
+from gearjax.files.targets import targets_from_rows
+from gearjax.workflows.plots import plot_calibration
+from gearjax.workflows.reports import calibration_report
 
 HERE = Path(__file__).resolve().parent
 K = "stiffness_density_n_per_mm_um"

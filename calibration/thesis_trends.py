@@ -14,7 +14,7 @@ model (none, constant = mean of EHL, EHL), and writes
 
     python calibration/thesis_trends.py [--duration 1.0] [--out calibration/results]
 
-Each sweep is one compiled, vmapped simulation (`gearjax.sweep`).
+Each sweep is one compiled, vmapped simulation (`gearjax.workflows.sweep`).
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ import equinox as eqx
 import numpy as np
 
 import gearjax as gj
-from gearjax.dynamics import friction_model
-from gearjax.faults import MODES, ToothBreakage, mesh_stiffness_curve, stiffness_harmonic, with_breakage
+from gearjax.model.dynamics import friction_model
+from gearjax.model.faults import MODES, ToothBreakage, mesh_stiffness_curve, stiffness_harmonic, with_breakage
 
 WEAR = [0.0, 0.02, 0.04, 0.06, 0.08, 0.10]
 SEVERITY = [0.0, 0.2, 0.4]
@@ -75,7 +75,7 @@ def main(argv=None):
                                                       for r in WEAR]}
     md += table("Uniform wear of the stage-1 pinion (EHL friction)", [f"wear {100 * r:.0f} %" for r in WEAR], h, s)
     md += ["Analytic relative amplitude of the stage-1 mesh-stiffness harmonics "
-           "(`gearjax.faults.stiffness_harmonic`):", "", "| wear | 1x | 2x | 3x |", "|---|---|---|---|"]
+           "(`gearjax.model.faults.stiffness_harmonic`):", "", "| wear | 1x | 2x | 3x |", "|---|---|---|---|"]
     md += [f"| {100 * r:.0f} % | " + " | ".join(f"{v:.2e}" for v in row) + " |"
            for r, row in zip(WEAR, results["wear"]["stiffness_harmonics_stage1"])] + [""]
     print(f"  done at {time.time() - t0:.0f} s", flush=True)

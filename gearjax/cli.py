@@ -10,7 +10,7 @@ import sys
 import time
 import warnings
 
-from .reports import (
+from .workflows.reports import (
     calibration_report,
     format_lines,
     geometry_report,
@@ -27,7 +27,7 @@ def _fail(e) -> None:
 def _load(args):
     """The gearbox and operating point of `--config`, with `--set NAME=VALUE` and the
     operating-point flags written in as if the file said so."""
-    from .io import GearboxFileError, load_gearbox, parse_assignment
+    from .files.gearbox_file import GearboxFileError, load_gearbox, parse_assignment
 
     try:
         values = dict(parse_assignment(a) for a in (getattr(args, "set", None) or []))
@@ -75,9 +75,9 @@ def cmd_simulate(args):
 
     import equinox as eqx
 
-    from .dynamics import friction_model
-    from .faults import gearbox_sideband_shafts
-    from .simulate import SimulationError, simulate
+    from .model.dynamics import friction_model
+    from .model.faults import gearbox_sideband_shafts
+    from .model.simulate import SimulationError, simulate
 
     gb, op = _load(args)
     speed, load, temp = float(op.speed) * 60 / (2 * math.pi), float(op.load_torque), float(op.oil_temperature) - 273.15
@@ -141,8 +141,8 @@ def _index_or_name(text: str):
 def cmd_spectrum(args):
     from pathlib import Path
 
-    from .plots import plot_lines
-    from .recording import RecordingError, load_recording, spectrum_analysis
+    from .files.recording import RecordingError, load_recording, spectrum_analysis
+    from .workflows.plots import plot_lines
 
     try:
         if len(args.order_ratio or [1.0]) != len(args.teeth):
@@ -178,10 +178,10 @@ def cmd_spectrum(args):
 
 
 def cmd_calibrate(args):
-    from .calibrate import Problem, fit
-    from .plots import plot_calibration
-    from .simulate import Settings
-    from .targets import TargetsError, load_targets
+    from .files.targets import TargetsError, load_targets
+    from .model.simulate import Settings
+    from .workflows.calibrate import Problem, fit
+    from .workflows.plots import plot_calibration
 
     gb, _ = _load(args)
     try:
@@ -219,7 +219,7 @@ def _dask_client(scheduler: str | None, workers: int | None, pin: bool):
     the scheduler at `scheduler` (its workers pinned one per core when `pin`), or a local
     cluster of `workers` single-threaded worker processes, each pinned to its own core
     (`gearjax.pin_workers`). Closes what it started."""
-    from .sweep import SweepError
+    from .workflows.sweep import SweepError
 
     if workers is not None and scheduler:
         raise SweepError("--workers starts a local cluster and --scheduler connects to one: give one of them")
@@ -234,7 +234,7 @@ def _dask_client(scheduler: str | None, workers: int | None, pin: bool):
         import distributed
     except ImportError as e:
         raise SweepError("--workers and --scheduler need Dask: pip install 'gearjax[distributed]'") from e
-    from .runtime import pin_workers
+    from .workflows.runtime import pin_workers
 
     with contextlib.ExitStack() as stack:
         if scheduler:
@@ -250,8 +250,8 @@ def _dask_client(scheduler: str | None, workers: int | None, pin: bool):
 
 
 def cmd_sweep(args):
-    from .simulate import Settings
-    from .sweep import SweepError, parse_grid, sweep
+    from .model.simulate import Settings
+    from .workflows.sweep import SweepError, parse_grid, sweep
 
     gb, op = _load(args)
     try:
@@ -276,7 +276,7 @@ def cmd_sweep(args):
 def cmd_sweep_plot(args):
     import xarray as xr
 
-    from .plots import plot_sweep
+    from .workflows.plots import plot_sweep
 
     try:
         ds = xr.load_dataset(args.file, engine="zarr" if str(args.file).endswith(".zarr") else None)
@@ -354,7 +354,7 @@ def main(argv=None):
                        description="Fit parameters of the gearbox (any that `gearjax parameters` marks for fits, "
                        "e.g. mesh_damping_ratio, stiffness_density_n_per_mm_um_1, wear_ratio_1) to target amplitudes "
                        "(a gearjax simulate/spectrum JSON report, {'reports': [...]}, {'targets': [...]} or CSV; see "
-                       "gearjax.targets) by Levenberg-Marquardt on dB residuals; prints the values, their standard "
+                       "gearjax.files.targets) by Levenberg-Marquardt on dB residuals; prints the values, their standard "
                        "errors and the residual of every target.")
     p.add_argument("--targets", required=True, help="target file (.json or .csv)")
     p.add_argument("--fit", required=True, help="comma-separated parameters, e.g. "
@@ -369,11 +369,11 @@ def main(argv=None):
     p.add_argument("--json", metavar="OUT", help="write the result as JSON to OUT")
     p.add_argument("--plot", metavar="OUT.png", help="plot measured against fitted amplitudes")
     p.add_argument("--cores", type=int, help="run on this many CPU cores (default: all the process may use; "
-                   "gearjax.runtime, and benchmarks/README.md for the measured effect)")
+                   "gearjax.workflows.runtime, and benchmarks/README.md for the measured effect)")
     p.set_defaults(func=cmd_calibrate)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
                        description="Mesh lines of one channel of a recording (text/csv, .zip, .npy, .npz, .mat; "
-                       "see gearjax.recording), in the layout of `gearjax simulate --json`. With a tachometer the "
+                       "see gearjax.files.recording), in the layout of `gearjax simulate --json`. With a tachometer the "
                        "signal is resampled to the shaft angle first, so speed drift does not smear the lines.")
     p.add_argument("file", help="recording file (a sidecar FILE.toml may give fs_hz, channels, tach_channel, ppr)")
     p.add_argument("--fs", type=float, help="sample rate (Hz)")
@@ -396,7 +396,7 @@ def main(argv=None):
     p.set_defaults(func=cmd_spectrum)
     args = parser.parse_args(argv)
     if getattr(args, "cores", None) is not None:
-        from .runtime import use_cpu_cores
+        from .workflows.runtime import use_cpu_cores
 
         try:
             use_cpu_cores(args.cores)

@@ -4,8 +4,8 @@ Each `Parameter` has one name, one human unit and one physical bound, and says w
 lives: its key in the gearbox file (`section`, `key`), and for a quantity that can be
 traced (differentiated, vmapped, swept, fitted) how to read and set it in the
 `(Gearbox, OperatingPoint)` pytrees and which transform a fit uses. The gearbox file
-(`gearjax.io`), the command line (`--set NAME=VALUE`, sweep flags, `calibrate --fit`),
-sweeps (`gearjax.sweep`) and calibration (`gearjax.calibrate`) all read this table, so a
+(`gearjax.files.gearbox_file`), the command line (`--set NAME=VALUE`, sweep flags, `calibrate --fit`),
+sweeps (`gearjax.workflows.sweep`) and calibration (`gearjax.workflows.calibrate`) all read this table, so a
 name means the same thing, in the same unit and within the same bounds, everywhere.
 
 Names. A quantity of one gear stage is written in the stage's `[[stage]]` table of the
@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .stiffness import N_PER_MM_UM
+from .model.stiffness import N_PER_MM_UM
 
 #: the file's value kinds (`io` checks them): int, num (finite number), pos (> 0),
 #: str, hand ("LH"/"RH"), stiff (number > 0 or "iso"), list3, list4x3, weights
@@ -181,7 +181,7 @@ def _wear(field: str):
 def _breakage():
     """Severity of the stage's tooth breakage. A stage without one gets the gearbox file's
     default breakage (rectangular, pinion, tooth 0) with this severity."""
-    from .faults import ToothBreakage
+    from .model.faults import ToothBreakage
 
     def read(j):
         def r(gb, op):

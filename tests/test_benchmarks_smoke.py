@@ -84,7 +84,7 @@ def test_derivative_forms_quick(tmp_path):
 
 @pytest.mark.slow
 def test_forward_breakdown_quick(tmp_path):
-    from gearjax import friction
+    from gearjax.model import friction
 
     before = {k: getattr(friction, k) for k in ("fast_log", "xu_kahraman_mu_of", "tanh_quotient", "jnp")}
     loads = friction.XuKahramanEHL.segment_loads

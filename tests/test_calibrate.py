@@ -9,8 +9,8 @@ import pytest
 
 import gearjax as gj
 from gearjax._progress import progress_bar
-from gearjax.calibrate import Problem, _fit_one, fit, fitted_parameters, information
-from gearjax.targets import targets_from_rows
+from gearjax.files.targets import targets_from_rows
+from gearjax.workflows.calibrate import Problem, _fit_one, fit, fitted_parameters, information
 
 D, W = "mesh_damping_ratio", "wear_ratio_1"
 K1, K2 = "stiffness_density_n_per_mm_um_1", "stiffness_density_n_per_mm_um_2"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax.contact import flank_segments, mean_contact_length
+from gearjax.model.contact import flank_segments, mean_contact_length
 
 
 def brute_force_length(DL, g, delta, b, n_samples=200_000):

@@ -9,8 +9,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import gearjax as gj
-from gearjax.dynamics import N_STATE, build_model, static_equilibrium, total_energy, vector_field
-from gearjax.simulate import RK4
+from gearjax.model.dynamics import N_STATE, build_model, static_equilibrium, total_energy, vector_field
+from gearjax.model.simulate import RK4
 
 
 def conservative(gb):
@@ -51,8 +51,8 @@ def test_energy_conserved_without_friction_and_damping(thesis):
 def test_unrolled_rk4_equals_the_tableau_rk4(thesis):
     """RK4Unrolled (what simulate uses) against diffrax's tableau RK4, EHL friction, saved
     between steps too (the dense output)."""
-    from gearjax.dynamics import initial_state
-    from gearjax.simulate import RK4Unrolled
+    from gearjax.model.dynamics import initial_state
+    from gearjax.model.simulate import RK4Unrolled
 
     gb, op = thesis
     m = build_model(gb, op)
@@ -142,7 +142,7 @@ def test_simulate_steady_speed_and_finite(thesis):
     # the PI controller holds the input speed: speed fluctuation << 1 %
     assert float(jnp.max(jnp.abs(r.v[:, 0]))) < 0.01 * float(op.speed)
     # the mean stage-1 mesh force carries the input torque: r_bp1 mean(F_1) ~ T_L i (+ friction losses)
-    from gearjax.dynamics import stage_state
+    from gearjax.model.dynamics import stage_state
 
     m = build_model(gb, op)
     F = jax.vmap(lambda t, q, v: stage_state(m, 0, t, q, v).force)(r.t, r.q, r.v)
@@ -248,7 +248,7 @@ def test_fused_forces_equal_the_per_stage_assembly(thesis):
     array; it must give what the readable per-stage form gives (`stage_state` and
     `mesh_forces`), for every friction model, wear, every breakage mode and spur stages.
     Measured: 1.4e-12 at worst (spur stage 2, the component relative to itself)."""
-    from gearjax.dynamics import generalized_forces, generalized_forces_by_stage
+    from gearjax.model.dynamics import generalized_forces, generalized_forces_by_stage
 
     gb, op = thesis
     rng = np.random.default_rng(0)

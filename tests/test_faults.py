@@ -11,9 +11,9 @@ import pytest
 
 import gearjax as gj
 from gearjax.cli import main
-from gearjax.contact import contact_line_lengths, mean_contact_length, pair_positions
-from gearjax.dynamics import friction_model, mean_friction_coefficient
-from gearjax.faults import (
+from gearjax.model.contact import contact_line_lengths, mean_contact_length, pair_positions
+from gearjax.model.dynamics import friction_model, mean_friction_coefficient
+from gearjax.model.faults import (
     MODES,
     ToothBreakage,
     breakage_keep,
@@ -24,12 +24,12 @@ from gearjax.faults import (
     with_breakage,
     with_wear,
 )
-from gearjax.modal import frf, linearize, modes
+from gearjax.model.modal import frf, linearize, modes
 
 
 def brute_force_kept_length(DL, geom, br, n=20_000):
     """Sample a pair's contact line along the face width and count the points that are in
-    the active zone and outside the broken region (module docstring of gearjax.faults)."""
+    the active zone and outside the broken region (module docstring of gearjax.model.faults)."""
     zeta = (np.arange(n) + 0.5) / n
     u = DL - zeta * geom.B
     eta = u / geom.L_CD if br.gear == "pinion" else 1.0 - u / geom.L_CD
@@ -333,7 +333,7 @@ def test_cli_simulate_with_faults(capsys):
 
 
 def test_gearbox_file_fault_keys(tmp_path):
-    from gearjax.io import GearboxFileError, default_gearbox_path
+    from gearjax.files.gearbox_file import GearboxFileError, default_gearbox_path
 
     text = default_gearbox_path().read_text()
     i = text.index("[[stage]]")

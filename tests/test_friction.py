@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax.contact import gauss_rule
-from gearjax.dynamics import build_model, stage_state, static_equilibrium
-from gearjax.friction import (
+from gearjax.model.contact import gauss_rule
+from gearjax.model.dynamics import build_model, stage_state, static_equilibrium
+from gearjax.model.friction import (
     RHO_MIN,
     AbstractFrictionModel,
     contact_kinematics,

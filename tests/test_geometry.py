@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax.geometry import check_geometry
+from gearjax.model.geometry import check_geometry
 
 
 def stage_kwargs(stage_no):

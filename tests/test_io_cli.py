@@ -6,7 +6,7 @@ import pytest
 
 import gearjax as gj
 from gearjax.cli import main
-from gearjax.io import default_gearbox_path
+from gearjax.files.gearbox_file import default_gearbox_path
 
 ROOT = Path(__file__).resolve().parent.parent
 

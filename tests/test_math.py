@@ -1,10 +1,10 @@
-"""gearjax._math.log, the vectorised float64 logarithm of the friction coefficient."""
+"""gearjax.model._math.log, the vectorised float64 logarithm of the friction coefficient."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gearjax._math import log
+from gearjax.model._math import log
 
 
 def test_log_within_two_ulp_of_numpy():
@@ -45,7 +45,7 @@ def test_log_transformations():
 
 
 def test_reciprocal_maximum_minimum_values_and_derivatives():
-    from gearjax._math import maximum, minimum, reciprocal
+    from gearjax.model._math import maximum, minimum, reciprocal
 
     x = jnp.asarray(np.random.default_rng(1).uniform(-3.0, 3.0, 101))
     np.testing.assert_array_equal(reciprocal(x), 1.0 / x)

@@ -12,11 +12,11 @@ import pytest
 
 import gearjax as gj
 from gearjax import parameters as P
-from gearjax.calibrate import Problem
 from gearjax.cli import _load, main
-from gearjax.io import GearboxFileError, gearbox_from_dict, read_gearbox_file, set_values
-from gearjax.sweep import SweepError, plan
-from gearjax.targets import targets_from_rows
+from gearjax.files.gearbox_file import GearboxFileError, gearbox_from_dict, read_gearbox_file, set_values
+from gearjax.files.targets import targets_from_rows
+from gearjax.workflows.calibrate import Problem
+from gearjax.workflows.sweep import SweepError, plan
 
 BASE = read_gearbox_file()
 GB, OP = gj.load_gearbox()

@@ -10,7 +10,7 @@ from conftest import SHARED
 
 import gearjax as gj
 from gearjax.cli import main
-from gearjax.recording import RecordingError
+from gearjax.files.recording import RecordingError
 
 FS = 5000.0
 PHM = SHARED / "data" / "phm09-helical"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax import synchronous as sync
+from gearjax.signal import synchronous as sync
 
 FS = 10_000.0
 
@@ -322,7 +322,7 @@ def test_grad_through_tsa_and_order_lines(simulated):
 
 
 def test_simulation_report_has_a_floor_far_below_the_mesh_harmonics(simulated):
-    from gearjax.reports import mesh_report
+    from gearjax.workflows.reports import mesh_report
 
     _, r = simulated  # 0.4 s: 2.5 Hz bins, enough for a floor within f_r/2 of each line
     rep = mesh_report(r, {})

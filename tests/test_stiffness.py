@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import pytest
 
 import gearjax as gj
-from gearjax.stiffness import equivalent_mass, potential_energy_stiffness
+from gearjax.model.stiffness import equivalent_mass, potential_energy_stiffness
 
 
 def test_iso6336_thesis_stage1(thesis):

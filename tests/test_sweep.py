@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax.runtime import pin_workers
-from gearjax.simulate import Settings
-from gearjax.sweep import Runner, SweepError, parse_range, sweep
+from gearjax.model.simulate import Settings
+from gearjax.workflows.runtime import pin_workers
+from gearjax.workflows.sweep import Runner, SweepError, parse_range, sweep
 
 xr = pytest.importorskip("xarray")
 S = Settings(duration=0.02, settle=0.01)  # short runs: the sweep machinery, not the physics, is under test
@@ -200,7 +200,7 @@ def test_chunks_spread_over_several_devices(thesis, tmp_path):
     """With two (forced host) JAX devices the chunks alternate between them; same result."""
     gb, op = thesis
     code = ("import numpy as np, jax, gearjax as gj\n"
-            "from gearjax.simulate import Settings\nfrom gearjax.sweep import sweep\n"
+            "from gearjax.model.simulate import Settings\nfrom gearjax.workflows.sweep import sweep\n"
             "assert len(jax.local_devices()) == 2\n"
             "gb, op = gj.load_gearbox()\n"
             "ds = sweep(gb, op, grid={'wear_ratio_1': [0.0, 0.03, 0.06, 0.09]}, settings=Settings(duration=0.02, "

@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gearjax.reports import lines_report
-from gearjax.spectrum import MeshLines
-from gearjax.targets import TargetsError, load_targets
+from gearjax.files.targets import TargetsError, load_targets
+from gearjax.signal.spectrum import MeshLines
+from gearjax.workflows.reports import lines_report
 
 
 def report(op, with_floor=True):

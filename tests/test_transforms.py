@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax.dynamics import build_model, static_equilibrium, vector_field
+from gearjax.model.dynamics import build_model, static_equilibrium, vector_field
 
 SHORT = dict(duration=0.01, settle=0.002, dt=5e-6)
 

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import gearjax as gj
-from gearjax.stiffness import iso6336_stiffness, potential_energy_stiffness_density
+from gearjax.model.stiffness import iso6336_stiffness, potential_energy_stiffness_density
 
 gb, op = gj.load_gearbox()
 for j, st in enumerate(gb.stages):
@@ -84,7 +84,7 @@ fig.tight_layout()
 # (`gj.stiffness_harmonic`, checked against the sampled curve in the tests).
 
 # %%
-from gearjax.faults import stiffness_harmonic
+from gearjax.model.faults import stiffness_harmonic
 
 r = np.linspace(0.0, 0.10, 21)
 fig, axes = plt.subplots(1, 2, figsize=(12, 3.5))

@@ -19,9 +19,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import gearjax as gj
-from gearjax.contact import flank_segments
-from gearjax.dynamics import build_model
-from gearjax.friction import contact_kinematics, friction_loads
+from gearjax.model.contact import flank_segments
+from gearjax.model.dynamics import build_model
+from gearjax.model.friction import contact_kinematics, friction_loads
 
 gb, op = gj.load_gearbox()
 model = build_model(gb, op)

@@ -19,8 +19,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import gearjax as gj
-from gearjax.io import default_gearbox_path, gearbox_from_dict
-from gearjax.sweep import Settings
+from gearjax.files.gearbox_file import default_gearbox_path, gearbox_from_dict
+from gearjax.model.simulate import Settings
 
 gb, op = gj.load_gearbox()
 S = Settings(settle=0.1, duration=0.3)

@@ -1,7 +1,7 @@
 # %% [markdown]
 # # 05 Calibration: which parameters do mesh-harmonic amplitudes determine?
 #
-# Gradient-based calibration with `gearjax.calibrate`: first a design check with
+# Gradient-based calibration with `gearjax.workflows.calibrate`: first a design check with
 # `information` (the Gauss-Newton standard errors at a guess, before any fit) that shows the
 # mesh damping is only observable when a harmonic sits on a mesh resonance; then a
 # synthetic recovery (targets made by the model at known parameters with 3 % noise, fitted
@@ -22,8 +22,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import gearjax as gj
-from gearjax.calibrate import Problem, fit, information
-from gearjax.targets import targets_from_rows
+from gearjax.files.targets import targets_from_rows
+from gearjax.workflows.calibrate import Problem, fit, information
 
 gb, op = gj.load_gearbox()
 K1 = "stiffness_density_n_per_mm_um_1"  # N/(mm um)
@@ -100,7 +100,7 @@ fig.tight_layout()
 DATA = Path("..").resolve().parent / "shared" / "data" / "phm09-helical"
 RESULTS = Path("..").resolve() / "calibration" / "results" / "phm09_helical.json"
 if DATA.exists() and RESULTS.exists():
-    from gearjax.recording import spectrum_analysis
+    from gearjax.files.recording import spectrum_analysis
 
     stored = json.loads(RESULTS.read_text())
     for f in ("helical_1_40hz_High_1.zip", "helical_2_40hz_High_1.zip"):

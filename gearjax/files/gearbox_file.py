@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import parameters
-from .dynamics import friction_model
-from .faults import ToothBreakage
-from .friction import Oil
-from .gearbox import TRANSLATION_NAMES, Bearing, Gearbox, GearStage, Motor, OperatingPoint, Sensor, Shaft
-from .parameters import N_PER_MM_UM, file_schema
-from .stiffness import iso6336_stiffness
+from .. import parameters
+from ..model.dynamics import friction_model
+from ..model.faults import ToothBreakage
+from ..model.friction import Oil
+from ..model.gearbox import TRANSLATION_NAMES, Bearing, Gearbox, GearStage, Motor, OperatingPoint, Sensor, Shaft
+from ..model.stiffness import iso6336_stiffness
+from ..parameters import N_PER_MM_UM, file_schema
 
 
 class GearboxFileError(ValueError):

@@ -3,7 +3,7 @@
 (Eqs 3.31-3.35), estimated by averaging over Hann-windowed segments with overlap
 (70 % overlap; the thesis averages about 90 segments; docs/model/signals.md).
 
-Spectral coefficients are amplitude-scaled (`gearjax.spectrum.frame_dtft`: a sinusoid
+Spectral coefficients are amplitude-scaled (`gearjax.signal.spectrum.frame_dtft`: a sinusoid
 of amplitude A has |X| = A), so |B| has units of x^3 and |B_MS| units of x^4.
 
 MSB coherence. The thesis prints Eq 3.35 with the denominator

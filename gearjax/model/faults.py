@@ -1,6 +1,6 @@
 """Tooth faults: breakage of one tooth (thesis 5.11.1) and the wear-roughness relation
 (thesis 6.6). Uniform wear itself is `GearStage.wear_depth` / `wear_depth_gear`
-(`gearjax.contact.active_interval`).
+(`gearjax.model.contact.active_interval`).
 
 Breakage geometry. The thesis's drawing of its three breakage modes (Fig 5-17) is not in
 the text we have; its words are "20 % tooth breakage is where 20 % of the length of the
@@ -30,7 +30,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from . import _validation as V
+from .. import _validation as V
 from .contact import Keep
 
 MODES = ("rectangular", "triangular", "slice")

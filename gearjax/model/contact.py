@@ -30,7 +30,7 @@ def gauss_rule(n: int):
 
 class Keep(NamedTuple):
     """The part of each pair's contact line that still has material (tooth breakage,
-    `gearjax.faults`): helical pairs keep the transverse positions u with
+    `gearjax.model.faults`): helical pairs keep the transverse positions u with
     `alpha + beta u >= 0` (a half-line, so the kept part of a segment is one interval);
     spur pairs keep the fraction `spur_fraction` of the face width. Shapes (n,)."""
 

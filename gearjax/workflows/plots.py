@@ -1,4 +1,4 @@
-"""Figures of the reports (`gearjax.reports`) and sweeps, saved as PNG (needs
+"""Figures of the reports (`gearjax.workflows.reports`) and sweeps, saved as PNG (needs
 matplotlib: `pip install 'gearjax[plot]'`)."""
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def plot_calibration(path, rep: dict):
 
 
 def plot_sweep(path, ds, x: str | None = None, source: str = "sweep"):
-    """Harmonic and first-sideband amplitudes of a grid sweep (`gearjax.sweep`'s Dataset
+    """Harmonic and first-sideband amplitudes of a grid sweep (`gearjax.workflows.sweep`'s Dataset
     `ds`) against the swept parameter `x` (default the first), one curve per value of the
     others. **Raises** `ValueError` for a point-list sweep or an `x` that was not swept."""
     plt = _pyplot()

@@ -105,8 +105,8 @@ class Recording:
         return self.data[_channel_index(key, self.names, self.source or "recording")]
 
     def pulse_times(self, threshold: float | None = None) -> np.ndarray:
-        """Rising-edge times (s) of the tachometer (`gearjax.synchronous.tach_pulses`)."""
-        from .synchronous import tach_pulses
+        """Rising-edge times (s) of the tachometer (`gearjax.signal.synchronous.tach_pulses`)."""
+        from ..signal.synchronous import tach_pulses
 
         if self.tach is None:
             raise RecordingError(f"{self.source or 'recording'}: no tachometer channel; give tach_channel and ppr "
@@ -125,7 +125,7 @@ class Recording:
         """Angle (rad) of a shaft turning at `ratio` times the tachometer shaft's speed,
         at the samples between the first and last tachometer pulse.
         **Returns:** `(angle, start, stop)`, angle for samples `start <= i < stop`."""
-        from .synchronous import angle_from_pulses
+        from ..signal.synchronous import angle_from_pulses
 
         if not (math.isfinite(ratio) and ratio > 0):
             raise RecordingError(f"ratio = {ratio!r} is not allowed: the speed ratio must be a finite number > 0")
@@ -399,8 +399,8 @@ def spectrum_analysis(rec, channel, teeth, order_ratio, harmonics: int = 3, shaf
     tachometer (speed drift does not smear the lines), else in the time domain at
     `shaft_hz`. **Returns:** `(MeshLines, mesh_hz, shaft_hz (per stage pinion shaft),
     (f, amplitude) spectrum for plotting, domain)`."""
-    from .spectrum import mesh_line_amplitudes, welch_spectrum
-    from .synchronous import order_lines, order_spectrum
+    from ..signal.spectrum import mesh_line_amplitudes, welch_spectrum
+    from ..signal.synchronous import order_lines, order_spectrum
 
     teeth = np.asarray(teeth, dtype=float)
     ratio = np.asarray(order_ratio, dtype=float)

@@ -9,8 +9,8 @@ import warnings
 
 import numpy as np
 
-from . import parameters
-from .modal import linearize, modes
+from .. import parameters
+from ..model.modal import linearize, modes
 
 
 def geometry_report(gearbox) -> dict:
@@ -37,7 +37,7 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
                  with_floor: bool = True, sideband_shaft_hz=None) -> dict:
     """The JSON layout shared by `gearjax simulate` and `gearjax spectrum`: harmonic and
     first-order sideband amplitudes of each stage, and the noise floor next to each line
-    (`gearjax.spectrum.MeshLines`, one sideband order; null when `with_floor` is False)."""
+    (`gearjax.signal.spectrum.MeshLines`, one sideband order; null when `with_floor` is False)."""
     harm, side = np.asarray(lines.harmonics), np.asarray(lines.sidebands)
     hf, sf = np.asarray(lines.harmonic_floor), np.asarray(lines.sideband_floor)
     S, n_h = harm.shape
@@ -65,7 +65,7 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
 def mesh_report(response, op_human: dict, sideband_shafts=(0, 1)) -> dict:
     """Mesh-harmonic and sideband amplitudes in the `gearjax simulate --json` layout;
     sidebands at the shafts `sideband_shafts` (see `spectrum.mesh_lines`)."""
-    from .spectrum import mesh_lines
+    from ..signal.spectrum import mesh_lines
 
     kw = dict(harmonics=(1, 2, 3), sidebands=(1,), sideband_shafts=sideband_shafts)
     try:

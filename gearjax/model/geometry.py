@@ -11,7 +11,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._validation import check
+from .._validation import check
 
 Scalar = Float[Array, ""]
 

@@ -56,11 +56,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import parameters
-from ._progress import progress_bar
-from .faults import gearbox_sideband_shafts
-from .simulate import Settings, Status, simulate
-from .spectrum import mesh_lines, rms
+from .. import parameters
+from .._progress import progress_bar
+from ..model.faults import gearbox_sideband_shafts
+from ..model.simulate import Settings, Status, simulate
+from ..signal.spectrum import mesh_lines, rms
 
 
 class SweepError(ValueError):
@@ -382,7 +382,7 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
 def _dataset(p: Plan, results, n_chunks, chunk, gearbox_file):
     import xarray as xr
 
-    from . import __version__
+    from .. import __version__
 
     cat = {n: np.concatenate([results[k][n] for k in range(n_chunks)])[:len(p)] for n in results[0]}
     s = p.settings

@@ -3,7 +3,7 @@
 Every function here takes a signal `x` (last axis = samples) and a sample rate `fs`, is
 differentiable in `x` (and in the line frequencies), and works under `jit` and `vmap`.
 The same functions serve the angle domain: pass samples per revolution as `fs` and
-orders as frequencies (`gearjax.synchronous.order_lines` does that for you).
+orders as frequencies (`gearjax.signal.synchronous.order_lines` does that for you).
 
 Amplitude convention: a sinusoid `A cos(2 pi f t + phi)` reads `A` (peak amplitude, the
 units of `x`), whether or not `f` falls on an FFT bin (see `line_amplitude`).
@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _validation as V
+from .. import _validation as V
 
 
 def hann(n: int):

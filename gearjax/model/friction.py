@@ -121,7 +121,7 @@ def xu_kahraman_mu(p_hertz, srr, v_e, eta0, radius, roughness):
 
     Evaluated in log form (one `exp` of a sum of logs), which is the same number with
     fewer transcendental calls in the time loop; the four logarithms of per-point values
-    use `gearjax._math.log` (2 ulp of `jnp.log`, 2.4x faster on XLA:CPU). mu -> 0 as
+    use `gearjax.model._math.log` (2 ulp of `jnp.log`, 2.4x faster on XLA:CPU). mu -> 0 as
     SR -> 0 (b3 > 1).
     """
     b = XU_B

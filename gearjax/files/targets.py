@@ -17,7 +17,7 @@ sideband j (0 = the harmonic itself, -k / +k = the k-th lower / upper sideband
 `floor` (optional, > 0, units of the amplitude) is the level below which the line cannot
 be told from noise or from the leakage of a neighbouring line (a report's `noise_floor`
 fills it in). A target below `detect_ratio` times its floor is a non-detection and the fit
-uses it as an upper bound only (`gearjax.calibrate.Problem`).
+uses it as an upper bound only (`gearjax.workflows.calibrate.Problem`).
 
 Every problem raises `TargetsError` naming the file, the entry and what is allowed.
 """
@@ -66,7 +66,7 @@ class Targets:
 
 
 def _validate_row(r: dict, where: str):
-    from .gearbox import OperatingPoint
+    from ..model.gearbox import OperatingPoint
 
     for k in ROW_KEYS:
         if k not in r:

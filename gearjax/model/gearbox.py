@@ -14,7 +14,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from . import _validation as V
+from .. import _validation as V
 from .friction import AbstractFrictionModel, Oil, XuKahramanEHL
 from .geometry import check_geometry, stage_geometry
 from .stiffness import AbstractMeshStiffness, ContactLineStiffness
@@ -131,7 +131,7 @@ class GearStage(eqx.Module):
         from .faults import ToothBreakage
 
         if breakage is not None and not isinstance(breakage, ToothBreakage):
-            raise ValueError(f"{name}.breakage = {breakage!r} must be a gearjax.faults.ToothBreakage or None")
+            raise ValueError(f"{name}.breakage = {breakage!r} must be a gearjax.model.faults.ToothBreakage or None")
         self.wear_depth, self.wear_depth_gear, self.mesh_phase = wear_depth, wear_depth_gear, mesh_phase
         self.roughness_wear_gain, self.breakage = roughness_wear_gain, breakage
         self.young_modulus, self.poisson_ratio, self.roughness = young_modulus, poisson_ratio, roughness
@@ -255,7 +255,7 @@ class OperatingPoint(eqx.Module):
     def from_human(cls, speed_rpm=1485.0, load_nm=316.0, oil_temp_c=60.0):
         """Build from rpm, N m and degC, validated against the bounds of the parameter
         registry (`gearjax.parameters`)."""
-        from .parameters import get
+        from ..parameters import get
 
         for name, v in (("speed_rpm", speed_rpm), ("load_nm", load_nm), ("oil_temp_c", oil_temp_c)):
             get(name).check(v)

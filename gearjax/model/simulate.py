@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _validation as V
-from ._progress import solver_progress_meter
+from .. import _validation as V
+from .._progress import solver_progress_meter
 from .dynamics import FORMS, N_DOF, N_STATE, build_model, initial_state, static_equilibrium
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 

@@ -39,12 +39,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import parameters
-from ._progress import progress_bar
-from .gearbox import OperatingPoint
-from .simulate import Settings, frequencies, simulate
-from .spectrum import hann_sidelobe, mesh_lines
-from .targets import Targets
+from .. import parameters
+from .._progress import progress_bar
+from ..files.targets import Targets
+from ..model.gearbox import OperatingPoint
+from ..model.simulate import Settings, frequencies, simulate
+from ..signal.spectrum import hann_sidelobe, mesh_lines
 
 
 def fitted_parameters(names) -> tuple:

@@ -1,0 +1,2 @@
+"""What gearjax reads: gearbox files (`gearbox_file`), measured recordings (`recording`)
+and calibration targets (`targets`)."""

@@ -1,0 +1,3 @@
+"""The condition-monitoring signal chain, for simulated and measured signals alike:
+spectra and mesh lines (`spectrum`), angle-domain analysis and TSA (`synchronous`), the
+bispectrum and the modulation signal bispectrum (`bispectrum`)."""
