@@ -4,9 +4,10 @@ Each `Parameter` has one name, one human unit and one physical bound, and says w
 lives: its key in the gearbox file (`section`, `key`), and for a quantity that can be
 traced (differentiated, vmapped, swept, fitted) how to read and set it in the
 `(Gearbox, OperatingPoint)` pytrees and which transform a fit uses. The gearbox file
-(`gearjax.files.gearbox_file`), the command line (`--set NAME=VALUE`, sweep flags, `calibrate --fit`),
-sweeps (`gearjax.workflows.sweep`) and calibration (`gearjax.workflows.calibrate`) all read this table, so a
-name means the same thing, in the same unit and within the same bounds, everywhere.
+(`gearjax.files.gearbox_file`), the command line (`--set NAME=VALUE`, `sweep --grid`,
+`calibrate --fit`), sweeps (`gearjax.workflows.sweep`) and calibration
+(`gearjax.workflows.calibrate`) all read this table, so a name means the same thing, in
+the same unit and within the same bounds, everywhere.
 
 Names. A quantity of one gear stage is written in the stage's `[[stage]]` table of the
 gearbox file under `key`; elsewhere it is `key_1` (stage 1) or `key_2` (stage 2), and the
@@ -38,7 +39,7 @@ import numpy as np
 
 from .model.stiffness import N_PER_MM_UM
 
-#: the file's value kinds (`io` checks them): int, num (finite number), pos (> 0),
+#: the file's value kinds (`gearbox_file` checks them): int, num (finite number), pos (> 0),
 #: str, hand ("LH"/"RH"), stiff (number > 0 or "iso"), list3, list4x3, weights
 KINDS = ("int", "num", "pos", "str", "hand", "stiff", "list3", "list4x3", "weights")
 

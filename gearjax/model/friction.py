@@ -530,8 +530,9 @@ def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_
     `w = F_n / L_sum` (normal load per unit length, total N over total L, fixing thesis
     Eq 5.42), `F_f = sum_i w int mu sg dl`, `T_fp = sum_i w int mu sg rho_p dl`,
     `T_fg = sum_i w int mu sg rho_g dl`, with `sg = tanh(V_s/v_eps)` (-1 on the approach
-    side, +1 on the recess side; `AbstractFrictionModel.signed`) and 2 Gauss points per segment (mu is smooth within a flank; the kink at the
-    pitch point is a segment boundary).
+    side, +1 on the recess side; `AbstractFrictionModel.signed`), integrated at the Gauss
+    points the segments carry (the friction model's `n_gauss`, default 4; the kink of mu at
+    the pitch point is a segment boundary).
 
     **Arguments:** `segments`: iterable of `contact.Segments` (approach and recess);
     speeds (rad/s); `normal_force` F_n (N); `l_sum` (m); `e_eff` (Pa); `eta0` (Pa s);
