@@ -90,13 +90,35 @@ def test_file_only_entries_are_accepted_by_the_file_and_the_cli(name):
     p = P.get(name)
     table = BASE if p.section == "" else (BASE["stage"][p.stage - 1] if p.section == "stage" else BASE[p.section])
     v = table.get(p.key, p.default)
-    if v is None:
-        pytest.skip(f"{name} is derived when absent (no value to write back)")
-    gearbox_from_dict(set_values(BASE, {name: v}))
+    if v is None:  # derived when the file leaves it out: write the derived value back
+        v = _derived(p)
+    base = set_values(BASE, {})
+    if name == "bearing_damping_ns_per_m":  # in place of the damping ratio that gave them (the file takes one)
+        del base["bearings"]["damping_ratio"]
+    gb, _ = gearbox_from_dict(set_values(base, {name: v}))
+    if name == "bearing_damping_ns_per_m":
+        for b, b0 in zip(gb.bearings, GB.bearings):
+            np.testing.assert_array_equal(np.asarray(b.damping), np.asarray(b0.damping))
+    if p.key in ("tip_radius_pinion_mm", "tip_radius_gear_mm", "pairs_tracked"):  # the same gearbox as derived
+        g0, g1 = GB.stages[p.stage - 1].geometry(), gb.stages[p.stage - 1].geometry()
+        assert float(g1.L_CD) == pytest.approx(float(g0.L_CD), rel=1e-12)
+        assert gb.stages[p.stage - 1].n_pairs == GB.stages[p.stage - 1].n_pairs
     with pytest.raises(SweepError, match="cannot be swept"):
         plan(grid={name: [1.0]})
     with pytest.raises(ValueError, match="cannot be fitted"):
         Problem(GB, _targets(), name)
+
+
+def _derived(p):
+    """The value the gearbox derives for a file key left out of the embedded file."""
+    if p.key in ("tip_radius_pinion_mm", "tip_radius_gear_mm"):
+        g = GB.stages[p.stage - 1].geometry()
+        return float(g.r_ap if p.key == "tip_radius_pinion_mm" else g.r_ag) * 1e3
+    if p.key == "pairs_tracked":
+        return GB.stages[p.stage - 1].n_pairs
+    if p.key == "damping_ns_per_m":
+        return [[float(c) for c in b.damping] for b in GB.bearings]
+    raise AssertionError(f"no derived value known for {p.name}")
 
 
 def _targets():

@@ -118,11 +118,11 @@ def test_dask_local_cluster_equals_local(thesis, tmp_path):
 def test_sweep_errors(thesis, tmp_path):
     gb, op = thesis
     with pytest.raises(SweepError, match="the range is reversed"):
-        parse_range("0.1:0:11", "--wear-ratio")
+        parse_range("0.1:0:11", "wear_ratio_1")
     with pytest.raises(SweepError, match="the range is empty"):
-        parse_range("0.1:0.1:3", "--wear-ratio")
+        parse_range("0.1:0.1:3", "wear_ratio_1")
     with pytest.raises(SweepError, match="NUM = '0' must be an integer >= 1"):
-        parse_range("0:0.1:0", "--wear-ratio")
+        parse_range("0:0.1:0", "wear_ratio_1")
     with pytest.raises(SweepError, match="is not a number"):
         parse_range("a,b", "--speed-rpm")
     np.testing.assert_allclose(parse_range("0:0.1:11"), np.linspace(0, 0.1, 11))
