@@ -70,7 +70,7 @@ def main(argv=None):
     t_vmap = time.perf_counter() - t0
     assert run.traces == 1
     err = float(np.max(np.abs(ds.harmonic_amplitude.values - seq) / np.abs(seq)))
-    rows.append({"path": f"gearjax.workflows.sweep, vmap chunks of {a.chunk}", "seconds": t_vmap, "sims_per_s": a.points / t_vmap,
+    rows.append({"path": f"gj.sweep, vmap chunks of {a.chunk}", "seconds": t_vmap, "sims_per_s": a.points / t_vmap,
                  "max_rel_diff_vs_sequential": err})
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
