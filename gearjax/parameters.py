@@ -442,7 +442,7 @@ def filter_spec(gearbox, op, names) -> tuple:
     for n in names:
         p = get(n)
         v = float(p.value(gearbox, op))
-        other = p.apply(gearbox, op, v * 0.5 + 0.25 * (p.hi - p.lo if p.hi is not None else 1.0) * 0.01 + 1e-3)
+        other = p.apply(gearbox, op, 0.5 * v + 1e-3)  # another value, inside the bounds
         changed = jax.tree.map(lambda a, b: not np.array_equal(np.asarray(a), np.asarray(b)), base, other)
         mask = jax.tree.map(lambda m, c: m or c, mask, changed)
     return mask
