@@ -24,6 +24,23 @@ def _fail(e) -> None:
     sys.exit(f"gearjax: error: {e}")
 
 
+def _finite(obj):
+    """`obj` with every NaN or infinite float replaced by None: JSON has no such numbers
+    (Python would write `NaN` and `Infinity`, which other JSON readers reject)."""
+    if isinstance(obj, float):
+        return obj if obj == obj and abs(obj) != float("inf") else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def _dumps(obj, indent=2) -> str:
+    """Strict JSON of a report: non-finite numbers are null (`_finite`)."""
+    return json.dumps(_finite(obj), indent=indent, allow_nan=False)
+
+
 def _load(args):
     """The gearbox and operating point of `--config`, with `--set NAME=VALUE` and the
     operating-point flags written in as if the file said so."""
@@ -53,7 +70,7 @@ def cmd_parameters(args):
                      "file": where, "default": p.default, "sweep": p.traced, "fit": p.fit,
                      "description": p.description})
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print(_dumps(rows, indent=1))
         return
     print(f"{'name':<36} {'unit':<10} {'bounds':<16} {'sweep':<5} {'fit':<6} file key")
     for r in rows:
@@ -65,7 +82,7 @@ def cmd_geometry(args):
     gb, _ = _load(args)
     rep = geometry_report(gb)
     if args.json:
-        print(json.dumps(rep, indent=2))
+        print(_dumps(rep, indent=2))
         return
     for j, st in enumerate(rep["stages"]):
         print(f"stage {j + 1}:")
@@ -113,7 +130,7 @@ def cmd_simulate(args):
         rep["contact_loss"] = {k: [float(x) for x in v] for k, v in c.items()}
     print(f"gearjax: done in {time.time() - t0:.1f} s", file=sys.stderr)
     if args.json:
-        print(json.dumps(rep, indent=2))
+        print(_dumps(rep, indent=2))
         return
     print(f"operating point: {speed:g} rpm, {load:g} N m (output shaft), oil {temp:g} degC; "
           f"shaft frequencies {', '.join(f'{f:.3f}' for f in rep['shaft_frequency_hz'])} Hz")
@@ -129,13 +146,46 @@ def cmd_modes(args):
     gb, op = _load(args)
     rep = modes_report(gb, op)
     if args.json:
-        print(json.dumps(rep, indent=2))
+        print(_dumps(rep, indent=2))
         return
     print("linear model at the mean mesh stiffness, no friction (thesis 5.10.1)")
     print(f"{'mode':>4} {'f (Hz)':>10} {'damping':>8}  dominant DOFs (kinetic-energy fraction)")
     for k, m in enumerate(rep["modes"]):
         dofs = ", ".join(f"{d['dof']} {d['energy_fraction']:.2f}" for d in m["dominant_dofs"])
         print(f"{k + 1:4d} {m['frequency_hz']:10.2f} {m['damping_ratio']:8.3f}  {dofs}")
+
+
+def _number(lo=None, *, above: bool = False, integer: bool = False, unit: str = ""):
+    """An argparse `type` that accepts a finite number (an integer with `integer`) of at
+    least `lo` (more than `lo` with `above`), so a bad value stops the command before any
+    work, with the flag, the value and what is allowed in the message."""
+    what = "an integer" if integer else "a finite number"
+    bound = "" if lo is None else f" {'>' if above else '>='} {lo:g}{(' ' + unit) if unit else ''}"
+
+    def parse(text: str):
+        try:
+            v = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        if not (v == v and abs(v) != float("inf")) or (lo is not None and (v <= lo if above else v < lo)):
+            raise argparse.ArgumentTypeError(f"{text} is not allowed: it must be {what}{bound}")
+        return v
+
+    return parse
+
+
+def _output(text: str) -> str:
+    """An argparse `type` for an output file: its folder must exist and be writable, checked
+    before any work (a fit's or a sweep's result is not lost at the end)."""
+    import os
+    from pathlib import Path
+
+    folder = Path(text).expanduser().resolve().parent
+    if not folder.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{text}: the folder {folder} is not writable")
+    return text
 
 
 def _ratio(text: str) -> float:
@@ -151,7 +201,13 @@ def _ratio(text: str) -> float:
 
 
 def _index_or_name(text: str):
-    return int(text) if text.lstrip("-").isdigit() else text
+    """A column: an index counting from 0 or a name (a negative index would count from the
+    end, which a recording's layout does not promise)."""
+    if text.lstrip("-").isdigit():
+        if text.startswith("-"):
+            raise argparse.ArgumentTypeError(f"{text} is not allowed: a column index counts from 0 (or give its name)")
+        return int(text)
+    return text
 
 
 def cmd_spectrum(args):
@@ -186,7 +242,7 @@ def cmd_spectrum(args):
             _fail(e)
         print(f"gearjax: saved {args.plot}", file=sys.stderr)
     if args.json:
-        print(json.dumps(rep, indent=2))
+        print(_dumps(rep, indent=2))
         return
     print(f"{rep['operating_point']['source']}, channel {rec.names[0]}: tachometer shaft {op['shaft_speed_rpm']:.2f} rpm "
           f"({domain}-domain analysis)")
@@ -213,7 +269,7 @@ def cmd_calibrate(args):
     rep["seconds"] = time.perf_counter() - t0
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(rep, f, indent=1)
+            f.write(_dumps(rep, indent=1))
     if args.plot:
         plot_calibration(args.plot, rep)
     print(f"calibrated {', '.join(res.names)} on {len(targets)} targets ({args.targets}) in {rep['seconds']:.1f} s")
@@ -320,9 +376,9 @@ def main(argv=None):
     errors.add_argument("--error-seed", type=int, metavar="S", dest="error_seed",
                         help="random stream of that draw (default 0; the same as --set error_seed=S)")
     short = argparse.ArgumentParser(add_help=False)  # what each sweep point or fit evaluation simulates
-    short.add_argument("--duration", type=float, default=0.1, help="analysed duration per simulation (s, default 0.1)")
-    short.add_argument("--settle", type=float, default=0.05, help="discarded start-up per simulation (s, default 0.05)")
-    short.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
+    short.add_argument("--duration", type=_number(0, above=True, unit="s"), default=0.1, help="analysed duration per simulation (s, default 0.1)")
+    short.add_argument("--settle", type=_number(0, unit="s"), default=0.05, help="discarded start-up per simulation (s, default 0.05)")
+    short.add_argument("--dt", type=_number(0, above=True, unit="s"), default=5e-6, help="integration step (s, default 5e-6)")
     short.add_argument("--no-progress", action="store_true", help="no progress bar")
     p = sub.add_parser("parameters", help="the parameter registry: every name, unit, bound and file key")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -337,9 +393,9 @@ def main(argv=None):
     p.add_argument("--oil-temp-c", type=float, help="oil temperature (degC; default from the file, 60)")
     p.add_argument("--friction", choices=("none", "constant", "ehl"),
                    help="friction model (default from the file: ehl); constant = the mean EHL coefficient")
-    p.add_argument("--duration", type=float, default=1.0, help="analysed steady-state duration (s, default 1)")
-    p.add_argument("--settle", type=float, default=0.3, help="discarded start-up time (s, default 0.3)")
-    p.add_argument("--dt", type=float, default=5e-6, help="integration step (s, default 5e-6)")
+    p.add_argument("--duration", type=_number(0, above=True, unit="s"), default=1.0, help="analysed steady-state duration (s, default 1)")
+    p.add_argument("--settle", type=_number(0, unit="s"), default=0.3, help="discarded start-up time (s, default 0.3)")
+    p.add_argument("--dt", type=_number(0, above=True, unit="s"), default=5e-6, help="integration step (s, default 5e-6)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_simulate)
@@ -356,8 +412,8 @@ def main(argv=None):
                        "interrupted sweep continues with --resume.")
     p.add_argument("--grid", action="append", metavar="NAME=RANGE",
                    help="a swept parameter and its values (repeatable), e.g. --grid wear_ratio_1=0:0.1:11")
-    p.add_argument("--out", required=True, help="output file (.nc or .zarr)")
-    p.add_argument("--chunk", type=int, help="points per vmapped batch (default: bounded to about 1 GiB)")
+    p.add_argument("--out", required=True, type=_output, help="output file (.nc or .zarr)")
+    p.add_argument("--chunk", type=_number(1, integer=True), help="points per vmapped batch (default: bounded to about 1 GiB)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address (tcp://host:8786)")
     p.add_argument("--pin-workers", action="store_true", help="with --scheduler: give each worker of a host its own "
                    "CPU core (the workers must not have run JAX yet; gearjax.pin_workers)")
@@ -370,7 +426,7 @@ def main(argv=None):
     p = sub.add_parser("sweep-plot", help="plot harmonic and sideband amplitudes of a sweep file")
     p.add_argument("file", help="a file written by gearjax sweep")
     p.add_argument("--x", help="swept parameter on the x axis (default: the first)")
-    p.add_argument("--out", required=True, help="output PNG")
+    p.add_argument("--out", required=True, type=_output, help="output PNG")
     p.set_defaults(func=cmd_sweep_plot)
     p = sub.add_parser("calibrate", help="fit model parameters to measured line amplitudes",
                        parents=[gearbox, short],
@@ -383,15 +439,15 @@ def main(argv=None):
     p.add_argument("--fit", required=True, help="comma-separated parameters, e.g. "
                    "mesh_damping_ratio,stiffness_density_n_per_mm_um_1,stiffness_density_n_per_mm_um_2,wear_ratio_1")
     p.add_argument("--method", choices=("lm", "adam", "lbfgs"), default="lm", help="optimiser (default lm)")
-    p.add_argument("--max-iter", type=int, default=30, help="iteration budget per start (default 30)")
-    p.add_argument("--starts", type=int, default=1, help="multi-start: number of starts (default 1)")
-    p.add_argument("--detect-ratio", type=float, default=2.0,
+    p.add_argument("--max-iter", type=_number(1, integer=True), default=30, help="iteration budget per start (default 30)")
+    p.add_argument("--starts", type=_number(1, integer=True), default=1, help="multi-start: number of starts (default 1)")
+    p.add_argument("--detect-ratio", type=_number(1), default=2.0,
                    help="targets under this factor times their floor are upper bounds (default 2)")
     p.add_argument("--load-nm", type=float, help="output-shaft load (N m) for spectrum reports that lack it")
     p.add_argument("--oil-temp-c", type=float, help="oil temperature (degC) for spectrum reports that lack it")
-    p.add_argument("--json", metavar="OUT", help="write the result as JSON to OUT")
-    p.add_argument("--plot", metavar="OUT.png", help="plot measured against fitted amplitudes")
-    p.add_argument("--cores", type=int, help="run on this many CPU cores (default: all the process may use; "
+    p.add_argument("--json", metavar="OUT", type=_output, help="write the result as JSON to OUT")
+    p.add_argument("--plot", metavar="OUT.png", type=_output, help="plot measured against fitted amplitudes")
+    p.add_argument("--cores", type=_number(1, integer=True), help="run on this many CPU cores (default: all the process may use; "
                    "gearjax.workflows.runtime, and benchmarks/README.md for the measured effect)")
     p.set_defaults(func=cmd_calibrate)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
@@ -399,22 +455,22 @@ def main(argv=None):
                        "see gearjax.files.recording), in the layout of `gearjax simulate --json`. With a tachometer the "
                        "signal is resampled to the shaft angle first, so speed drift does not smear the lines.")
     p.add_argument("file", help="recording file (a sidecar FILE.toml may give fs_hz, channels, tach_channel, ppr)")
-    p.add_argument("--fs", type=float, help="sample rate (Hz)")
+    p.add_argument("--fs", type=_number(0, above=True, unit="Hz"), help="sample rate (Hz)")
     p.add_argument("--channel", type=_index_or_name, help="signal channel: column index counting from 0, or a name "
                    "(default: the first column that is not the tachometer)")
     p.add_argument("--tach-channel", type=_index_or_name, help="tachometer column (index from 0, or name)")
-    p.add_argument("--ppr", type=int, help="tachometer pulses per revolution")
-    p.add_argument("--shaft-hz", type=float, help="tachometer-shaft speed (Hz) when there is no tachometer")
-    p.add_argument("--teeth", type=int, nargs="+", required=True,
+    p.add_argument("--ppr", type=_number(1, integer=True), help="tachometer pulses per revolution")
+    p.add_argument("--shaft-hz", type=_number(0, above=True, unit="Hz"), help="tachometer-shaft speed (Hz) when there is no tachometer")
+    p.add_argument("--teeth", type=_number(1, integer=True), nargs="+", required=True,
                    help="teeth of each stage's pinion (1 or 2 values; mesh order = teeth x order ratio)")
     p.add_argument("--order-ratio", type=_ratio, nargs="+",
                    help="speed of each stage's pinion shaft over the tachometer shaft, numbers or fractions "
                    "(default 1 for one stage; PHM09 helical: --teeth 16 24 --order-ratio 1 16/48)")
-    p.add_argument("--harmonics", type=int, default=3, help="mesh harmonics to report (default 3)")
-    p.add_argument("--revs-per-segment", type=int, help="with a tachometer: revolutions per averaged segment "
+    p.add_argument("--harmonics", type=_number(1, integer=True), default=3, help="mesh harmonics to report (default 3)")
+    p.add_argument("--revs-per-segment", type=_number(1, integer=True), help="with a tachometer: revolutions per averaged segment "
                    "(default: the whole record, finest order resolution)")
-    p.add_argument("--segment-s", type=float, help="without a tachometer: seconds per averaged segment (default: all)")
-    p.add_argument("--plot", help="save the spectrum with the lines marked to this PNG file")
+    p.add_argument("--segment-s", type=_number(0, above=True, unit="s"), help="without a tachometer: seconds per averaged segment (default: all)")
+    p.add_argument("--plot", type=_output, help="save the spectrum with the lines marked to this PNG file")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_spectrum)
     args = parser.parse_args(argv)

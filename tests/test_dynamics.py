@@ -168,7 +168,9 @@ def test_simulate_failure_without_throw_reports_status_no_nan(thesis):
     gb, op = thesis
     r = gj.simulate(gb, op, duration=0.01, settle=0.0, dt=2e-4, fs=5e3, throw=False)
     assert int(r.status) == 1
-    assert np.all(np.isfinite(np.asarray(r.sensor)))
+    # every output of a failed run is zero, not only the state: nothing reads as a result
+    for name in ("q", "v", "acceleration", "sensor"):
+        assert np.all(np.asarray(getattr(r, name)) == 0.0), name
 
 
 def test_simulate_failure_raises_under_jit(thesis):
@@ -217,13 +219,14 @@ def test_loaded_initial_state_shortens_the_start_up_transient(thesis):
         gj.simulate(gb, op, duration=0.01, init="warm")
 
 
-def _spur_version(stage):
-    """The stage with beta = 0 (and a profile shift that avoids interference)."""
+def _spur_version(stage, beta=0.0):
+    """The stage with beta = 0 (and a profile shift that avoids interference); `beta`
+    another helix angle with the same changes."""
     import inspect
 
     kw = {nm: getattr(stage, nm) for nm in inspect.signature(type(stage).__init__).parameters
           if nm != "self" and hasattr(stage, nm)}
-    kw.update(beta=0.0, n_pairs=None, hand=1, x_p=0.4, x_g=-0.4, r_a_p=None, r_a_g=None)
+    kw.update(beta=beta, n_pairs=None, hand=1, x_p=0.4, x_g=-0.4, r_a_p=None, r_a_g=None)
     pos = [kw.pop(k) for k in ("z_p", "z_g", "m_n", "beta", "b", "mass_p", "mass_g")]
     return type(stage)(*pos, **kw)
 
@@ -262,6 +265,45 @@ def test_fused_forces_equal_the_per_stage_assembly(thesis):
             a = np.asarray(generalized_forces_by_stage(m, t, q, v, 0.01))
             b = np.asarray(generalized_forces(m, t, q, v, 0.01))
             np.testing.assert_allclose(b, a, rtol=1e-11, atol=1e-12 * np.abs(a).max(), err_msg=name)
+
+
+def test_helix_angle_traced_to_zero_is_the_spur_stage(thesis):
+    """A helix angle set to 0 after construction (`tree_at`, a sweep, a gradient) leaves a
+    stage that is not marked spur but has B = 0 and sin(beta_b) = 0; its contact lines
+    must be the spur lines, not 0/0. Against a stage built as spur (`_spur_version`),
+    with and without grade-6 errors (lead slopes included), fused and per stage, and the
+    gradient in beta at 0 finite."""
+    from gearjax.model.dynamics import generalized_forces, generalized_forces_by_stage
+
+    gb, op = thesis
+    spur = _spur_version(gb.stages[0])
+    # the same stage built helical (a helix angle of 1e-9 rad derives the same teeth), then
+    # its helix angle set to exactly 0 as a leaf
+    nearly = eqx.tree_at(lambda s: s.beta, _spur_version(gb.stages[0], 1e-9), 0.0)
+    assert spur.spur and not nearly.spur and float(nearly.geometry().B) == 0.0
+    rng = np.random.default_rng(3)
+    for errors in (False, True):
+        pair = [eqx.tree_at(lambda g: g.stages[0], gb, s) for s in (spur, nearly)]
+        if errors:
+            pair = [gj.with_manufacturing_errors(g, 6, 0) for g in pair]
+        ms = [build_model(g, op) for g in pair]
+        q0 = np.asarray(static_equilibrium(ms[0]))
+        for _ in range(4):
+            q = q0 + rng.normal(size=18) * np.r_[np.full(6, 1e-4), np.full(12, 1e-7)]
+            v = rng.normal(size=18) * np.r_[np.full(6, 0.1), np.full(12, 1e-4)]
+            t = rng.uniform(0.0, 0.05)
+            ref = np.asarray(generalized_forces(ms[0], t, q, v, 0.01))
+            for f in (generalized_forces, generalized_forces_by_stage):
+                got = np.asarray(f(ms[1], t, q, v, 0.01))
+                np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max(), err_msg=str(errors))
+
+    def force(beta):
+        g = eqx.tree_at(lambda g: g.stages[0].beta, gb, beta)
+        m = build_model(g, op)
+        return jnp.sum(generalized_forces(m, 0.013, static_equilibrium(m), jnp.zeros(18), 0.0)[1:5] ** 2)
+
+    assert np.isfinite(float(jax.jit(force)(0.0)))
+    assert np.isfinite(float(jax.jit(jax.grad(force))(0.0)))
 
 
 def test_simulate_forms_agree_and_bad_form_is_named(thesis):

@@ -112,3 +112,57 @@ def test_cli_simulate_bad_input():
         main(["simulate", "--set", "wear_ratio_1=1.5"])
     with pytest.raises(SystemExit, match="unknown parameter 'wear'"):
         main(["simulate", "--set", "wear=0.1"])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--dt", "0"], "argument --dt: 0 is not allowed: it must be a finite number > 0 s"),
+    (["simulate", "--duration", "-1"], "argument --duration: -1 is not allowed: it must be a finite number > 0 s"),
+    (["simulate", "--settle", "nan"], "argument --settle: nan is not allowed: it must be a finite number >= 0 s"),
+    (["sweep", "--grid", "wear_ratio_1=0,0.01", "--out", "{tmp}/s.nc", "--dt", "0"], "argument --dt: 0 is not allowed"),
+    (["sweep", "--grid", "wear_ratio_1=0,0.01", "--out", "{tmp}/missing/s.nc"], "argument --out: .* does not exist"),
+    (["sweep", "--grid", "wear_ratio_1=0,0.01", "--out", "{tmp}/s.nc", "--chunk", "0"], "it must be an integer >= 1"),
+    (["calibrate", "--targets", "t.json", "--fit", "mesh_damping_ratio", "--starts", "0"],
+     "argument --starts: 0 is not allowed: it must be an integer >= 1"),
+    (["calibrate", "--targets", "t.json", "--fit", "mesh_damping_ratio", "--max-iter", "0"], "argument --max-iter: 0"),
+    (["calibrate", "--targets", "t.json", "--fit", "mesh_damping_ratio", "--duration", "-0.1"], "argument --duration"),
+    (["calibrate", "--targets", "t.json", "--fit", "mesh_damping_ratio", "--json", "{tmp}/no/r.json"],
+     "argument --json: .* does not exist"),
+    (["calibrate", "--targets", "t.json", "--fit", "mesh_damping_ratio", "--plot", "{tmp}/no/r.png"], "argument --plot"),
+    (["spectrum", "r.csv", "--shaft-hz", "0", "--teeth", "20"], "argument --shaft-hz: 0 is not allowed: it must be a "
+     "finite number > 0 Hz"),
+    (["spectrum", "r.csv", "--shaft-hz", "24", "--teeth", "0"], "argument --teeth: 0 is not allowed"),
+    (["spectrum", "r.csv", "--shaft-hz", "24", "--teeth", "2.5"], "argument --teeth: '2.5' is not an integer"),
+    (["spectrum", "r.csv", "--channel", "-1", "--teeth", "20"], "argument --channel: -1 is not allowed: a column index "
+     "counts from 0"),
+    (["spectrum", "r.csv", "--teeth", "20", "--plot", "{tmp}/no/p.png"], "argument --plot: .* does not exist"),
+])
+def test_cli_numeric_flags_and_output_folders_are_checked_before_any_work(tmp_path, capsys, argv, message):
+    """A bad number or an output into a missing folder stops the command at parsing, with
+    the flag, the value and what is allowed: no traceback, no file, no work lost at the end."""
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    import re
+
+    assert re.search(message, capsys.readouterr().err), argv
+    assert list(tmp_path.iterdir()) == []  # nothing created (no OUT.parts of a sweep)
+
+
+def test_settings_and_simulate_check_the_step_first(thesis):
+    gb, op = thesis
+    with pytest.raises(ValueError, match=r"dt = 0 s is not allowed: it must be a finite number > 0"):
+        gj.simulate(gb, op, dt=0, duration=0.01)
+    for kw, msg in [(dict(dt=0.0), "Settings.dt = 0.0 s is not allowed"), (dict(duration=-1.0), "Settings.duration"),
+                    (dict(settle=float("nan")), "Settings.settle"), (dict(harmonics=0), "Settings.harmonics = 0"),
+                    (dict(sidebands=1.5), "Settings.sidebands = 1.5")]:
+        with pytest.raises(ValueError, match=msg):
+            gj.Settings(**kw)
+
+
+def test_json_reports_have_no_nan_or_infinity():
+    from gearjax.cli import _dumps
+
+    text = _dumps({"a": float("nan"), "b": [1.0, float("inf"), -float("inf")], "c": {"d": np.float64("nan")}, "e": 2})
+    assert json.loads(text) == {"a": None, "b": [1.0, None, None], "c": {"d": None}, "e": 2}
+    assert "NaN" not in text and "Infinity" not in text

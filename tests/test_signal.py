@@ -106,6 +106,8 @@ def test_time_domain_features():
     assert float(gj.peak(s)) == pytest.approx(4.0, rel=1e-6)
     assert float(gj.kurtosis(s)) == pytest.approx(1.5, rel=1e-4)
     assert float(gj.crest_factor(s - 1.0)) == pytest.approx(np.sqrt(2), rel=1e-4)
+    # peak and RMS about the same reference (the mean): the offset of 1 changes nothing
+    assert float(gj.crest_factor(s)) == pytest.approx(np.sqrt(2), rel=1e-4)
     g = np.random.default_rng(1).normal(size=400_000)
     assert float(gj.kurtosis(g)) == pytest.approx(3.0, abs=0.05)
     # an impulse train is impulsive: high crest factor and kurtosis

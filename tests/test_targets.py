@@ -88,6 +88,13 @@ def test_bad_target_files(tmp_path):
     p.write_text(json.dumps({"harmonics": {}}))
     with pytest.raises(TargetsError, match="not a gearjax report: missing 'operating_point'"):
         load_targets(p)
+    # numbers where objects belong: named, not a TypeError from inside the reader
+    p.write_text(json.dumps({"targets": [1.0, 2.0]}))
+    with pytest.raises(TargetsError, match="x.json: target 1: 1.0 is not a target: a target is an object"):
+        load_targets(p)
+    p.write_text(json.dumps({"reports": [3]}))
+    with pytest.raises(TargetsError, match="x.json: report 1: 3 is not a gearjax report"):
+        load_targets(p)
     c = tmp_path / "x.csv"
     c.write_text("speed_rpm,stage,amplitude\n1485,1,3.0\n")
     with pytest.raises(TargetsError, match=r"CSV header lacks \['load_nm'"):

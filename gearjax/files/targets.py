@@ -68,6 +68,8 @@ class Targets:
 def _validate_row(r: dict, where: str):
     from ..model.gearbox import OperatingPoint
 
+    if not isinstance(r, dict):
+        raise TargetsError(f"{where}: {r!r} is not a target: a target is an object with the keys {', '.join(ROW_KEYS)}")
     for k in ROW_KEYS:
         if k not in r:
             raise TargetsError(f"{where}: missing '{k}' (a target needs {', '.join(ROW_KEYS)})")
@@ -195,6 +197,9 @@ def load_targets(path, *, load_nm=None, oil_temp_c=None, uncertainty_db=None) ->
         return targets_from_rows(doc["targets"], where)
     reports = doc["reports"] if "reports" in doc else [doc]
     rows = []
-    for n, rep in enumerate(reports):
+    for n, rep in enumerate(reports if isinstance(reports, list) else [reports]):
+        if not isinstance(rep, dict):
+            raise TargetsError(f"{where}: report {n + 1}: {rep!r} is not a gearjax report (a JSON object written by "
+                               "gearjax simulate --json or gearjax spectrum --json)")
         rows += rows_from_report(rep, f"{where}: report {n + 1}", load_nm, oil_temp_c, uncertainty_db)
     return targets_from_rows(rows, where)

@@ -69,6 +69,7 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
     Helical: transverse span `lo = max(DL - B, a1)`, `hi = min(DL, a2)`, length
     `(hi - lo)/sin(beta_b)` (zero if empty). Spur (`spur=True`, beta = 0): the contact
     line is the whole face width `b` at `u = DL` when `a1 <= DL < a2`; no division by sin(0).
+    A helical pair whose B is 0 (a helix angle traced to 0) gets the spur line too.
     `keep` removes the broken part of a tooth (see `Keep`); `n_gauss` points per segment.
 
     All array arguments broadcast against each other (shape S, e.g. pairs (n,) or pairs
@@ -97,7 +98,15 @@ def contact_segments(DL, a1, a2, B, sin_beta_b, b, spur: bool, keep: Keep | None
     mid = 0.5 * (lo + hi)
     half = 0.5 * span
     u = mid[..., None] + half[..., None] * jnp.asarray(gx)
-    return Segments(span / sin_beta_b, u, w, mid, half)
+    # a helix angle that reaches 0 as a traced value (tree_at, vmap, grad) leaves B = 0 and
+    # sin(beta_b) = 0: there the line is the spur line, the face width at u = DL (its limit
+    # as beta -> 0), not 0/0; the safe divisor keeps the derivative finite
+    flat = B <= 0.0
+    spur_length = jnp.where((DL >= a1) & (DL < a2), b, 0.0)
+    if keep is not None:
+        spur_length = spur_length * keep.spur_fraction
+    length = jnp.where(flat, spur_length, span / jnp.where(flat, 1.0, sin_beta_b))
+    return Segments(length, u, w, mid, half)
 
 
 def active_interval(geom, wear_depth, wear_depth_gear=0.0):

@@ -115,7 +115,7 @@ class ErrorLayout(NamedTuple):
     L_CD: jnp.ndarray
     L_CP: jnp.ndarray
     inv_L_CD: jnp.ndarray  # (P,) 1/L_CD
-    inv_B: jnp.ndarray  # (P,) 1/B (1 for a spur stage)
+    inv_B: jnp.ndarray  # (P,) 1/B (1 for a spur stage, 0 for a helical one whose B is 0)
     inv_period: jnp.ndarray  # (P,) 1/(n p_bt)
 
 
@@ -147,8 +147,8 @@ def contact_forces(lam, lam_dot, DL, seg, dev, L_CD, inv_B, spur, k_l, c_mesh, l
     absent) `e_i` the flank positions of its two teeth, `a_i = (f_Ha,p - f_Ha,g) / L_CD`
     from the profile slopes and `b_i = f_Hb,p + f_Hb,g` the lead slopes (helical, `inv_B`
     = 1/B; a spur pair's line spans the face at u = DL, so there the lead term runs from
-    -b/2 to b/2 along it). `L_CD` is the pair `(L_CD, 1/L_CD)`. The stiffness force of a
-    segment of length l is `k_l l mean(h(d))`, the damping force `c_mesh (lam_dot + a_i
+    -b/2 to b/2 along it, as it does on a helical pair whose B is 0, `inv_B` = 0). `L_CD`
+    is the pair `(L_CD, 1/L_CD)`. The stiffness force of a segment of length l is `k_l l mean(h(d))`, the damping force `c_mesh (lam_dot + a_i
     s_dot) l mean(h'(d)) / L_sum` (`errors.segment_means`, closed form; `law=False`: the
     linear law, h(d) = d). Pair arrays (n,) broadcast against segment arrays (n, 2).
     **Returns** `(forces, mean h'(d) of each segment, force per unit contact-line
@@ -173,6 +173,11 @@ def contact_forces(lam, lam_dot, DL, seg, dev, L_CD, inv_B, spur, k_l, c_mesh, l
         c_s = (base if a is None else base + a * DL)[:, None]  # spur: the line at u = DL, lead across it
         half_b = 0.0 if b is None else 0.5 * b[:, None]
         lo_s, hi_s = c_s - half_b + 0.0 * seg.mid, c_s + half_b + 0.0 * seg.mid
+        if b is not None and not spur.all():
+            # a helical pair whose B is 0 (inv_B = 0: a helix angle traced to 0) has the spur
+            # line, at u = DL with the lead term from -b/2 to b/2; its helical form gives
+            # -b/2 at both ends, so only the upper end moves, by b (no select: a product)
+            hi_h = hi_h + (b * (jnp.asarray(inv_B) == 0.0))[:, None]
         if spur.all():
             d_lo, d_hi = lo_s, hi_s
         elif not spur.any():
@@ -260,7 +265,7 @@ def _error_layout(gearbox, geoms, pairs) -> ErrorLayout:
     L_CD, B = pairs(lambda j: geoms[j].L_CD), pairs(lambda j: geoms[j].B)
     return ErrorLayout(teeth=jnp.concatenate(teeth), runout=jnp.stack(runout, axis=1), L_CD=L_CD,
                        L_CP=pairs(lambda j: geoms[j].L_CP), inv_L_CD=1.0 / L_CD,
-                       inv_B=jnp.where(spur, 1.0, 1.0 / jnp.where(spur, 1.0, B)),
+                       inv_B=jnp.where(spur, 1.0, jnp.where(B > 0, 1.0 / jnp.where(B > 0, B, 1.0), 0.0)),
                        inv_period=1.0 / pairs(lambda j: geoms[j].p_bt * gearbox.stages[j].n_pairs))
 
 
@@ -356,7 +361,7 @@ def stage_state(model: Model, j: int, t, q, v, friction=None) -> StageState:
         r, r_dot = runout_deflection(s, model.omega_nom[ip] * t + q[ip], model.omega_nom[ig] * t + q[ig], wp, wg)
         n = s.n_pairs
         F_seg, _, _ = contact_forces(jnp.full(n, defl + r), jnp.full(n, defl_dot + r_dot), DL, both, dev,
-                                     (g.L_CD, 1.0 / g.L_CD), jnp.full(n, 1.0 if s.spur else 1.0 / g.B), s.spur,
+                                     (g.L_CD, 1.0 / g.L_CD), jnp.full(n, 1.0 if s.spur else jnp.where(g.B > 0, 1.0 / jnp.where(g.B > 0, g.B, 1.0), 0.0)), s.spur,
                                      jnp.full(n, s.stiffness_density), model.c_mesh[j], l_sum, g.r_bp * wp,
                                      ms.contact_loss, ms.contact_smoothing)
         F = jnp.sum(F_seg)

@@ -112,6 +112,18 @@ class Settings:
     harmonics: int = 3
     sidebands: int = 1
 
+    def __post_init__(self):  # checked when made, before a sweep or a fit starts
+        V.positive("Settings.duration", self.duration, "s")
+        V.in_range("Settings.settle", self.settle, 0.0, 1e4, "s")
+        V.positive("Settings.dt", self.dt, "s")
+        if self.dt > 1e-3:
+            raise ValueError(f"Settings.dt = {self.dt} s is far too large for mesh dynamics (modes up to ~20 kHz); use "
+                             "dt <= 1e-5 s (default 5e-6 s)")
+        for name, lo in (("harmonics", 1), ("sidebands", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ValueError(f"Settings.{name} = {v!r} is not allowed: it must be an integer >= {lo}")
+
 
 class SimulationError(RuntimeError):
     """A simulation failed (diverged or ran out of steps); the message says what to change."""
@@ -209,12 +221,13 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     overrides `gearbox.friction`; `y0_offset` (37,) is added to the initial state
     (q, v, integral of the speed error), e.g. an impulse as an initial velocity; `throw`: raise `SimulationError` on divergence or
     max_steps (under `jit`/`vmap` through `eqx.error_if`), otherwise report it in
-    `Response.status`.
+    `Response.status` and return zeros for the state, accelerations and sensor signal.
 
     Durations, `dt`, `fs` and `solver` fix array shapes and are static: changing them
     recompiles. Everything in `gearbox` and `op` that is a float can be traced
     (differentiated, vmapped) without recompiling.
     """
+    V.positive("dt", dt, "s")  # before the default fs divides by it
     fs = 1.0 / (4.0 * dt) if fs is None else fs
     _check_options(duration, settle, dt, fs, solver, max_steps)
     if adaptive and solver == "rk4":
@@ -291,7 +304,8 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
         bad = bad | (dt * w_max > 2.6)
     # after max_steps diffrax fills the unreached saves with inf: report max_steps first
     status = jnp.where(max_steps_hit, int(Status.max_steps), jnp.where(bad, int(Status.diverged), int(Status.ok)))
-    # Replace a failed trajectory by zeros so no NaN leaks out; `status` says it failed.
+    # Replace a failed trajectory by zeros so no NaN leaks out (q, v, accelerations, sensor);
+    # `status` says it failed.
     ok = status == 0
     q = jnp.where(ok, q, 0.0)
     v = jnp.where(ok, v, 0.0)
@@ -300,8 +314,10 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     def acc_at(t, y):  # vmapped over the samples
         return FORMS[form][1](model, t, y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF])[6:] / model.mass[6:]
 
-    acc = jax.vmap(acc_at)(ts, ys_safe)
-    sensor = gearbox.sensor.gain * acc @ gearbox.sensor.weights
+    # zeros too where the run failed: the forces at a zero state need not be finite (a NaN
+    # parameter) nor zero (the load torque)
+    acc = jnp.where(ok, jax.vmap(acc_at)(ts, ys_safe), 0.0)
+    sensor = jnp.where(ok, gearbox.sensor.gain * acc @ gearbox.sensor.weights, 0.0)
     angle = model.omega_nom[None, :] * ts[:, None] + q[:, :6]
     f_mesh, f_shaft = frequencies(gearbox, op.speed)
     return Response(t=ts, q=q, v=v, acceleration=acc, shaft_angle=angle, sensor=sensor,

@@ -244,8 +244,12 @@ def peak(x):
 
 
 def crest_factor(x):
-    """Crest factor, peak level / RMS (thesis Eq 3.3); a sinusoid gives sqrt(2)."""
-    return peak(x) / rms(x)
+    """Crest factor, peak level / RMS of the same signal (thesis Eq 3.3), over the last
+    axis. Both are taken about the mean, as `rms` is: `max |x - mean| / rms(x)`, so an
+    offset does not change it; a sinusoid gives sqrt(2) with or without one. (`peak` is
+    the level about zero.)"""
+    x = jnp.asarray(x)
+    return peak(x - jnp.mean(x, axis=-1, keepdims=True)) / rms(x)
 
 
 def kurtosis(x):
