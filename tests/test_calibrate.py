@@ -111,6 +111,10 @@ def test_calibration_input_errors(thesis):
     assert fitted_parameters(f"{K1}, {K2},{W},{K1}") == (K1, K2, W)
     with pytest.raises(ValueError, match="harmonic 20 of stage 1 at .* is above the simulation's Nyquist"):
         Problem(gb, table(harmonics=(20,)), D)
+    # a sideband order far outside the spectrum: named before any simulation
+    with pytest.raises(ValueError, match=r"target 1: sideband -1000 of harmonic 1 of stage 1 falls at -\d+ Hz, outside the "
+                       r"simulated band"):
+        Problem(gb, table(sidebands=(-1000,), harmonics=(1,)), D)
     with pytest.raises(ValueError, match="prior on 'wear_ratio_1', which is not fitted"):
         Problem(gb, table(), D, priors={W: (0.0, 0.01)})
     with pytest.raises(ValueError, match="method = 'sgd' is not known"):

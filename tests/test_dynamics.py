@@ -206,6 +206,27 @@ def test_operating_point_errors():
 
 
 @pytest.mark.slow
+def test_component_errors_name_the_value():
+    """Parts built in Python are checked as the gearbox file's are: an unstable drive, an
+    infinite shaft, a friction coefficient outside [0, 1] and a sensor that reads nothing
+    (all-zero or NaN weights) are errors, not a plausible or NaN result."""
+    from gearjax.model.gearbox import Motor, Sensor, Shaft
+
+    for make, msg in [(lambda: Motor(bandwidth=-1.0), r"motor.bandwidth = -1.0 rad/s is out of range"),
+                      (lambda: Motor(inertia=0.0), "motor.inertia = 0.0 kg m"),
+                      (lambda: Shaft(float("inf"), 1.0), "shaft.stiffness = inf N m/rad is not allowed"),
+                      (lambda: Shaft(1e4, -1.0), r"shaft.damping = -1.0 N m s/rad is out of range"),
+                      (lambda: gj.ConstantFriction(mu=-0.1), r"ConstantFriction.mu = -0.1 is out of range: allowed \[0.0, 1.0\]"),
+                      (lambda: gj.ConstantFriction(mu=40.0), "ConstantFriction.mu = 40.0 is out of range"),
+                      (lambda: Sensor(np.zeros(12)), "sensor.weights are all 0: the sensor would read nothing"),
+                      (lambda: Sensor(np.full(12, np.nan)), "sensor.weights = .* must be finite"),
+                      (lambda: Sensor(gain=0.0), "sensor.gain = 0.0 is not allowed")]:
+        with pytest.raises(ValueError, match=msg):
+            make()
+    # traced values pass through (checked where they are concrete)
+    assert float(jax.jit(lambda mu: gj.ConstantFriction(mu=mu).mu)(0.1)) == 0.1
+
+
 def test_loaded_initial_state_shortens_the_start_up_transient(thesis):
     """init="loaded" includes the mean friction loads in the starting equilibrium and presets
     the speed controller; the drive then need not find the loss torque through its 2 Hz loop."""

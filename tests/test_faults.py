@@ -102,6 +102,13 @@ def test_breakage_validation():
         ToothBreakage(0.2, gear="wheel")
     with pytest.raises(ValueError, match="breakage severity = 1.2 is out of range"):
         ToothBreakage(1.2)
+    # a tooth the gear does not have would wrap around to another one
+    gb, _ = gj.load_gearbox()
+    with pytest.raises(ValueError, match="stage 1.breakage tooth = 99 is not allowed: the pinion has 58 teeth, numbered "
+                       "0 to 57"):
+        gj.with_breakage(gb, ToothBreakage(0.3, "rectangular", "pinion", 99), stage=1)
+    with pytest.raises(ValueError, match="stage 2.breakage tooth = 59 is not allowed: the gear has 59 teeth"):
+        gj.with_breakage(gb, ToothBreakage(0.3, "rectangular", "gear", 59), stage=2)
 
 
 def test_breakage_severity_checked_under_jit(thesis):

@@ -125,3 +125,26 @@ def test_geometry_is_differentiable():
     # eps_b = b sin(beta)/(pi m_n)
     assert float(d) == pytest.approx(math.sin(math.radians(27)) / (math.pi * 1.25e-3), rel=1e-10)
     assert np.isfinite(float(jax.grad(lambda x: eqx.tree_at(lambda s: s.x_p, s, x).geometry().L_CD)(0.1)))
+
+
+def test_tip_thickness_and_pointed_teeth():
+    """Tip thickness by hand: z = 20, m = 1 mm, alpha = 20 deg, x = 0, h_a = 1 gives
+    s_a = 22 (pi/40 + inv 20 deg - inv 31.321 deg) mm = 22 (0.078540 + 0.014904 - 0.061859)
+    mm = 0.6949 mm (cos alpha_a = 9.3969/11). Pointed teeth (profile shift or addendum far too
+    large) and interference at the gear (the pinion tip inside the gear's base circle)
+    are errors that say what to change."""
+    from gearjax.model.geometry import tip_thickness
+
+    s = gj.GearStage(20, 40, 1e-3, 0.0, 10e-3, 0.1, 0.4, h_a=1.0)
+    rp = 10e-3
+    rb, ra = rp * math.cos(math.radians(20)), 11e-3
+    aa = math.acos(rb / ra)
+    hand = 2 * ra * (math.pi / 2e3 / (2 * rp) + (math.tan(math.radians(20)) - math.radians(20)) - (math.tan(aa) - aa))
+    assert hand == pytest.approx(0.6949e-3, abs=0.05e-6)
+    assert float(tip_thickness(s, s.geometry())[0]) == pytest.approx(hand, rel=1e-12)
+    with pytest.raises(ValueError, match=r"stage: the pinion teeth are pointed: tip thickness s_a = -1.68\d* mm"):
+        gj.GearStage(58, 47, 1.25e-3, math.radians(27), 25e-3, 0.9, 0.58, h_a=3.0)
+    with pytest.raises(ValueError, match=r"stage: the gear teeth are pointed: tip thickness s_a = -0.179\d* mm"):
+        gj.GearStage(58, 47, 1.25e-3, math.radians(27), 25e-3, 0.9, 0.58, x_p=3.0, x_g=3.0)
+    with pytest.raises(ValueError, match=r"interference, the pinion tip reaches the line of action at L_AD"):
+        gj.GearStage(40, 13, 2e-3, 0.0, 20e-3, 1.0, 0.2, x_p=0.0, x_g=0.0, h_a=1.0)

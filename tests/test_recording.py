@@ -222,6 +222,20 @@ def test_spectrum_cli_errors(tmp_path, capsys):
         main(["spectrum", str(p), "--fs", "20000", "--teeth", "20", "24", "--shaft-hz", "24"])
     with pytest.raises(SystemExit, match="missing.csv: file not found"):
         main(["spectrum", str(tmp_path / "missing.csv"), "--fs", "20000", "--teeth", "20", "--shaft-hz", "24"])
+    # options the analysis would not use, and the tachometer as the signal: errors, not ignored
+    tach = ["--fs", "20000", "--tach-channel", "tach", "--ppr", "1", "--teeth", "20"]
+    for extra, msg in [(["--channel", "acc", "--shaft-hz", "24"], "shaft_hz .--shaft-hz. = 24.0 Hz is given beside a "
+                        "tachometer"),
+                       (["--channel", "acc", "--segment-s", "0.5"], "segment_s .--segment-s. is for a recording without"),
+                       (["--channel", "tach"], "channel 'tach' is the tachometer channel; choose a signal channel")]:
+        with pytest.raises(SystemExit, match=msg):
+            main(["spectrum", str(p), *tach, *extra])
+    notach = ["spectrum", str(p), "--fs", "20000", "--channel", "0", "--shaft-hz", "24", "--teeth", "20"]
+    with pytest.raises(SystemExit, match="revs_per_segment .--revs-per-segment. needs a tachometer"):
+        main([*notach, "--revs-per-segment", "4"])
+    with pytest.raises(SystemExit, match=r"segment_s .--segment-s. = 5.0 s is not allowed: it must be > 0 and at most "
+                       r"the record's length, 1 s"):
+        main([*notach, "--segment-s", "5"])
 
 
 # ------------------------------------------------------------------ real recordings

@@ -67,6 +67,7 @@ def test_target_tables_json_and_csv(tmp_path):
     ({"oil_temp_c": 400}, "oil_temp_c = 400"),
     ({"colour": "red"}, r"unknown keys \['colour'\]"),
     ({"uncertainty_db": -1}, "uncertainty_db = -1 must be"),
+    ({"amplitude": True}, "amplitude = true is not allowed: it must be a number"),
 ])
 def test_bad_targets_raise_named_errors(tmp_path, change, match):
     row = {"speed_rpm": 1485, "load_nm": 316, "oil_temp_c": 60, "stage": 1, "harmonic": 1, "sideband": 0,
@@ -87,6 +88,10 @@ def test_bad_target_files(tmp_path):
         load_targets(p)
     p.write_text(json.dumps({"harmonics": {}}))
     with pytest.raises(TargetsError, match="not a gearjax report: missing 'operating_point'"):
+        load_targets(p)
+    row = {"speed_rpm": 1485, "load_nm": 316, "oil_temp_c": 60, "stage": 1, "harmonic": 1, "sideband": 0, "amplitude": 3}
+    p.write_text(json.dumps({"targets": [row, row | {"harmonic": 2}, row | {"amplitude": 4}]}))
+    with pytest.raises(TargetsError, match="x.json: target 3 repeats target 1 .*stage 1, harmonic 1 and sideband 0"):
         load_targets(p)
     # numbers where objects belong: named, not a TypeError from inside the reader
     p.write_text(json.dumps({"targets": [1.0, 2.0]}))

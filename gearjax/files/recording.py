@@ -384,6 +384,9 @@ def load_recording(path, *, fs: float | None = None, channels=None, names=None, 
         keep = [i for i in range(n_col) if i != t_idx]
     else:
         keep = [_channel_index(c, names, where) for c in ([channels] if isinstance(channels, (int, str)) else channels)]
+        if t_idx is not None and t_idx in keep:
+            raise RecordingError(f"{where}: channel {names[t_idx]!r} is the tachometer channel; choose a signal channel "
+                                 "(the tachometer's pulses are not vibration)")
     if not keep:
         raise RecordingError(f"{where}: no signal channels left (the only column is the tachometer)")
     meta = dict(side.get("metadata", {}))
@@ -406,6 +409,19 @@ def spectrum_analysis(rec, channel, teeth, order_ratio, harmonics: int = 3, shaf
     ratio = np.asarray(order_ratio, dtype=float)
     x = rec.channel(channel)
     hs = tuple(range(1, harmonics + 1))
+    # an option the chosen analysis does not use is an error, not silently dropped
+    if rec.tach is not None and shaft_hz is not None:
+        raise ValueError(f"{rec.source}: shaft_hz (--shaft-hz) = {shaft_hz} Hz is given beside a tachometer, which "
+                         "measures the speed; give one of them")
+    if rec.tach is not None and segment_s is not None:
+        raise ValueError(f"{rec.source}: segment_s (--segment-s) is for a recording without a tachometer; with one, "
+                         "give revs_per_segment (--revs-per-segment)")
+    if rec.tach is None and revs_per_segment is not None:
+        raise ValueError(f"{rec.source}: revs_per_segment (--revs-per-segment) needs a tachometer; without one, give "
+                         "segment_s (--segment-s)")
+    if segment_s is not None and not (math.isfinite(segment_s) and 0 < segment_s * rec.fs <= x.shape[-1]):
+        raise ValueError(f"{rec.source}: segment_s (--segment-s) = {segment_s} s is not allowed: it must be > 0 and at "
+                         f"most the record's length, {x.shape[-1] / rec.fs:.4g} s")
     if rec.tach is not None:
         f0 = rec.shaft_speed()
         angle, a, b = rec.shaft_angle()

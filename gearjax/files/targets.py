@@ -76,6 +76,9 @@ def _validate_row(r: dict, where: str):
     unknown = set(r) - set(ROW_KEYS) - set(OPTIONAL_KEYS)
     if unknown:
         raise TargetsError(f"{where}: unknown keys {sorted(unknown)}; allowed: {list(ROW_KEYS + OPTIONAL_KEYS)}")
+    for k in ROW_KEYS + ("uncertainty_db", "floor"):
+        if isinstance(r.get(k), bool):  # float(True) is 1.0: a plausible number from a typo
+            raise TargetsError(f"{where}: {k} = {str(r[k]).lower()} is not allowed: it must be a number")
     try:
         vals = {k: float(r[k]) for k in ROW_KEYS}
         unc = float(r.get("uncertainty_db", DEFAULT_UNCERTAINTY_DB))
@@ -115,9 +118,16 @@ def targets_from_rows(rows, source: str = "targets") -> Targets:
     if not rows:
         raise TargetsError(f"{source}: no targets")
     ops, op_index, cols = [], [], {k: [] for k in ("stage", "harmonic", "sideband", "amplitude", "floor", "unc")}
+    seen = {}
     for n, r in enumerate(rows):
         vals, unc = _validate_row(r, f"{source}: target {n + 1}")
         op = (vals["speed_rpm"], vals["load_nm"], vals["oil_temp_c"])
+        line = op + (vals["stage"], vals["harmonic"], vals["sideband"])
+        if line in seen:  # the same line twice would count twice in the fit
+            raise TargetsError(f"{source}: target {n + 1} repeats target {seen[line] + 1} (the same operating point, "
+                               f"stage {int(vals['stage'])}, harmonic {int(vals['harmonic'])} and sideband "
+                               f"{int(vals['sideband'])}); give each line once")
+        seen[line] = n
         if op not in ops:
             ops.append(op)
         op_index.append(ops.index(op))

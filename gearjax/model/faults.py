@@ -192,12 +192,24 @@ def with_wear(gearbox, ratio, stage: int = 1, gear: str = "pinion", tooth_variat
     return eqx.tree_at(lambda g: g.stages[stage - 1].wear_depth_gear, gearbox, depth)
 
 
+def check_breakage_tooth(breakage: ToothBreakage, z_p: int, z_g: int, name: str = "stage"):
+    """Raise unless the broken tooth exists on its gear (0 <= tooth < z): a larger index
+    would wrap around to another tooth."""
+    z = z_p if breakage.gear == "pinion" else z_g
+    if not 0 <= int(breakage.tooth) < z:
+        raise ValueError(f"{name}.breakage tooth = {breakage.tooth} is not allowed: the {breakage.gear} has {z} teeth, "
+                         f"numbered 0 to {z - 1}")
+
+
 def with_breakage(gearbox, breakage: ToothBreakage | None, stage: int = 1):
     """`gearbox` with `breakage` on `stage` (1 or 2); None removes it."""
     import equinox as eqx
 
     if stage not in (1, 2):
         raise ValueError(f"breakage stage = {stage!r} is not allowed: 1 or 2")
+    if breakage is not None:
+        s = gearbox.stages[stage - 1]
+        check_breakage_tooth(breakage, s.z_p, s.z_g, f"stage {stage}")
     return eqx.tree_at(lambda g: g.stages[stage - 1].breakage, gearbox, breakage, is_leaf=lambda x: x is None)
 
 

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
+from .. import _validation as V
 from ._math import log as fast_log
 from .contact import gauss_rule
 
@@ -253,6 +254,11 @@ class ConstantFriction(AbstractFrictionModel):
     mu: float = 0.04
     v_eps: float = 0.01
     n_gauss: int = eqx.field(static=True, default=4)
+
+    def __check_init__(self):
+        if V.is_concrete(self.mu, self.v_eps):
+            V.in_range("ConstantFriction.mu", self.mu, 0.0, 1.0)
+            V.positive("ConstantFriction.v_eps", self.v_eps, "m/s")
 
     def coefficient(self, kin, eta0, roughness):
         return jnp.full_like(kin.v_s, self.mu)

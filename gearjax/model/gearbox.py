@@ -132,10 +132,12 @@ class GearStage(eqx.Module):
             V.positive(f"{name}.inertia_p", self.inertia_p, "kg m^2")
             V.positive(f"{name}.inertia_g", self.inertia_g, "kg m^2")
         self.stiffness_density, self.damping_ratio = stiffness_density, damping_ratio
-        from .faults import ToothBreakage
+        from .faults import ToothBreakage, check_breakage_tooth
 
         if breakage is not None and not isinstance(breakage, ToothBreakage):
             raise ValueError(f"{name}.breakage = {breakage!r} must be a gearjax.model.faults.ToothBreakage or None")
+        if breakage is not None:
+            check_breakage_tooth(breakage, z_p, z_g, name)
         self.wear_depth, self.wear_depth_gear, self.mesh_phase = wear_depth, wear_depth_gear, mesh_phase
         self.roughness_wear_gain, self.breakage = roughness_wear_gain, breakage
         self.young_modulus, self.poisson_ratio, self.roughness = young_modulus, poisson_ratio, roughness
@@ -156,7 +158,7 @@ class GearStage(eqx.Module):
                 raise ValueError(f"{name}.n_pairs must be given when the geometry is traced")
         self.n_pairs = int(n_pairs)
         if concrete:
-            check_geometry(geom, self.n_pairs, name)
+            check_geometry(geom, self.n_pairs, name, stage=self)
             if V.is_concrete(wear_depth_gear) and float(wear_depth) + float(wear_depth_gear) >= float(geom.L_CD):
                 raise ValueError(f"{name}.wear_depth + wear_depth_gear = {(float(wear_depth) + float(wear_depth_gear)) * 1e6:.4g}"
                                  f" um must be below L_CD = {float(geom.L_CD) * 1e6:.4g} um")
@@ -191,6 +193,12 @@ class Shaft(eqx.Module):
     stiffness: float
     damping: float
 
+    def __check_init__(self):
+        for nm in ("stiffness", "damping"):
+            v = getattr(self, nm)
+            if V.is_concrete(v):
+                V.in_range(f"shaft.{nm}", v, 0.0, 1e12, "N m/rad" if nm == "stiffness" else "N m s/rad")
+
 
 class Motor(eqx.Module):
     """Drive motor with a continuous PI speed controller (replaces thesis Eq 5.75).
@@ -204,6 +212,13 @@ class Motor(eqx.Module):
     inertia: float = 0.129
     bandwidth: float = 2 * math.pi * 2.0
     zeta: float = 1.0
+
+    def __check_init__(self):
+        if V.is_concrete(self.inertia, self.bandwidth, self.zeta):
+            V.positive("motor.inertia", self.inertia, "kg m^2")
+            # a negative bandwidth is an unstable drive, not a slow one
+            V.in_range("motor.bandwidth", self.bandwidth, 0.0, 2 * math.pi * 1e3, "rad/s")
+            V.positive("motor.zeta", self.zeta)
 
 
 class Sensor(eqx.Module):
@@ -220,6 +235,13 @@ class Sensor(eqx.Module):
             weights[TRANSLATION_NAMES.index("y_p1")] = 1.0
         if V.is_concrete(weights) and np.asarray(weights).shape != (12,):
             raise ValueError(f"sensor.weights has shape {np.asarray(weights).shape}: needs 12 values, one per translational DOF {TRANSLATION_NAMES}")
+        if V.is_concrete(weights):
+            V.finite("sensor.weights", weights)
+            if not np.any(np.asarray(weights, dtype=float) != 0):
+                raise ValueError("sensor.weights are all 0: the sensor would read nothing; give at least one DOF a "
+                                 f"weight ({TRANSLATION_NAMES})")
+        if V.is_concrete(gain):
+            V.positive("sensor.gain", gain)
         self.weights = jnp.asarray(weights, dtype=float)
         self.gain = gain
 

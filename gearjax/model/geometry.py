@@ -106,13 +106,28 @@ def stage_geometry(stage) -> StageGeometry:
     )
 
 
-def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carrier=None):
+def tip_thickness(stage, geom: StageGeometry):
+    """Transverse tooth thickness at the tip circle of the pinion and the gear (m):
+    `s_a = d_a (s_t / d + inv(alpha_t) - inv(alpha_a))`, `s_t = m_n (pi/2 + 2 x tan(alpha_n)) /
+    cos(beta)` the transverse thickness on the reference circle, `cos(alpha_a) = r_b / r_a`
+    (ISO 21771). A tooth with `s_a <= 0` is pointed: its flanks cross below the tip."""
+    out = []
+    for r, r_b, r_a, x in ((geom.r_p, geom.r_bp, geom.r_ap, stage.x_p), (geom.r_g, geom.r_bg, geom.r_ag, stage.x_g)):
+        s_t = stage.m_n * (jnp.pi / 2 + 2 * x * jnp.tan(stage.alpha_n)) / jnp.cos(stage.beta)
+        alpha_a = jnp.arccos(jnp.clip(r_b / r_a, -1.0, 1.0))
+        out.append(2 * r_a * (s_t / (2 * r) + involute(geom.alpha_t) - involute(alpha_a)))
+    return tuple(out)
+
+
+def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carrier=None, stage=None):
     """Reject impossible geometry (docs/model/geometry.md).
 
     Eagerly raises `ValueError`; under `jit` attaches `eqx.error_if` to `carrier`
-    (returned; use it). Checks: tip radius above base radius, no interference
-    (`L_AC > 0`), transverse contact ratio >= 1, enough pairs tracked
-    (`n_pairs * p_bt >= L_CD + B`), finite values.
+    (returned; use it). Checks: tip radius above base radius, no interference at either
+    gear (`L_AC > 0`: contact starts outside the pinion's base circle; `L_AD < L_AB`: it
+    ends outside the gear's), transverse contact ratio >= 1, enough pairs tracked
+    (`n_pairs * p_bt >= L_CD + B`), finite values; with `stage`, teeth that are not
+    pointed (`tip_thickness` > 0).
     """
     mm = 1e3
     def fmt(x):
@@ -127,11 +142,20 @@ def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carri
          f"{name}: tip radius must exceed the base radius (pinion r_a = {fmt(geom.r_ap * mm)} mm vs r_b = {fmt(geom.r_bp * mm)} mm, gear r_a = {fmt(geom.r_ag * mm)} mm vs r_b = {fmt(geom.r_bg * mm)} mm)"),
         (geom.L_AC <= 0.0,
          f"{name}: interference, L_AC = {fmt(geom.L_AC * mm)} mm <= 0: contact would start inside the pinion base circle; give the pinion a positive profile shift (x_p > 0, e.g. V-zero x_p = -x_g) or reduce the gear tip radius"),
+        (geom.L_AC + geom.L_CD >= geom.L_AB,
+         f"{name}: interference, the pinion tip reaches the line of action at L_AD = {fmt((geom.L_AC + geom.L_CD) * mm)} mm"
+         f" >= L_AB = {fmt(geom.L_AB * mm)} mm: contact would end inside the gear base circle; give the gear a positive "
+         "profile shift or reduce the pinion tip radius"),
         (geom.eps_a < 1.0,
          f"{name}: transverse contact ratio eps_alpha = {fmt(geom.eps_a)} < 1: the teeth lose contact; increase the addendum coefficient or the number of teeth"),
         (n_pairs * geom.p_bt < geom.L_CD + geom.B - 1e-12,
          f"{name}: n_pairs = {n_pairs} tracked pairs is fewer than the total contact ratio eps_gamma = {fmt(geom.eps_g)}; use n_pairs >= ceil(eps_gamma)"),
     ]
+    if stage is not None:
+        for gear, s_a in zip(("pinion", "gear"), tip_thickness(stage, geom)):
+            checks.append((s_a <= 0.0, f"{name}: the {gear} teeth are pointed: tip thickness s_a = {fmt(s_a * mm)} mm "
+                           "<= 0 (the flanks cross below the tip circle); reduce its addendum (h_a) or its profile "
+                           "shift (x)"))
     for bad, msg in checks:
         carrier = check(bad, msg, carrier)
     return carrier

@@ -100,12 +100,17 @@ class Problem:
         self.start = start_values(gearbox, self.ops[0], self.names)
         fs = 1.0 / (4.0 * settings.dt)
         for k in range(len(t)):
-            f_mesh, _ = frequencies(gearbox, self.ops[t.op_index[k]].speed)
+            f_mesh, f_shaft = frequencies(gearbox, self.ops[t.op_index[k]].speed)
             f = t.harmonic[k] * float(f_mesh[t.stage[k] - 1])
             if f >= fs / 2:
                 raise ValueError(f"target {k + 1}: harmonic {t.harmonic[k]} of stage {t.stage[k]} at {f:.0f} Hz is above "
                                  f"the simulation's Nyquist frequency {fs / 2:.0f} Hz (dt = {settings.dt:g} s); "
                                  "the model does not produce it")
+            f_sb = f + t.sideband[k] * float(f_shaft[t.stage[k] - 1])  # the pinion shaft's, as `mesh_lines` reads
+            if t.sideband[k] != 0 and not 0 < f_sb < fs / 2:
+                raise ValueError(f"target {k + 1}: sideband {t.sideband[k]:+d} of harmonic {t.harmonic[k]} of stage "
+                                 f"{t.stage[k]} falls at {f_sb:.0f} Hz, outside the simulated band (0, {fs / 2:.0f}) Hz; "
+                                 "a sideband order is a small integer (+-1, +-2, ...)")
         self.detect_ratio = float(detect_ratio)
         self.floor = self._floors()
         with np.errstate(invalid="ignore"):
