@@ -54,7 +54,7 @@ def _load(args):
         for n in ("quality_grade", "error_seed"):  # both stages, as the bare stage key does
             if getattr(args, n, None) is not None:
                 values[n] = getattr(args, n)
-        return load_gearbox(args.config, values)
+        return load_gearbox(args.config, values, allow_implausible=getattr(args, "allow_implausible", False))
     except GearboxFileError as e:
         _fail(e)
 
@@ -225,7 +225,8 @@ def cmd_spectrum(args):
         if args.harmonics < 1:
             raise ValueError(f"--harmonics = {args.harmonics} must be >= 1")
         rec = load_recording(args.file, fs=args.fs, tach_channel=args.tach_channel, ppr=args.ppr,
-                             channels=None if args.channel is None else [args.channel])
+                             channels=None if args.channel is None else [args.channel], member=args.member,
+                             variable=args.variable)
         lines, fm, fr, spec, domain = spectrum_analysis(
             rec, 0, args.teeth, args.order_ratio or [1.0], args.harmonics, args.shaft_hz, args.revs_per_segment,
             args.segment_s)
@@ -366,6 +367,9 @@ def main(argv=None):
     sub = parser.add_subparsers(dest="command", required=True)
     gearbox = argparse.ArgumentParser(add_help=False)
     gearbox.add_argument("--config", help="gearbox TOML file (default: the embedded thesis gearbox)")
+    gearbox.add_argument("--allow-implausible", action="store_true",
+                         help="accept values that are possible but implausible, e.g. a gear mass that implies a "
+                         "density far from steel's (the error says which; gearjax.files.gearbox_file.plausibility)")
     gearbox.add_argument("--set", action="append", metavar="NAME=VALUE",
                          help="set a gearbox-file value, as if the file said so (repeatable; names and units: gearjax "
                          "parameters; e.g. --set wear_ratio_1=0.05 --set breakage_severity_2=0.2)")
@@ -417,7 +421,7 @@ def main(argv=None):
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address (tcp://host:8786)")
     p.add_argument("--pin-workers", action="store_true", help="with --scheduler: give each worker of a host its own "
                    "CPU core (the workers must not have run JAX yet; gearjax.pin_workers)")
-    p.add_argument("--workers", type=int, metavar="N", help="run on a local Dask cluster of N single-threaded "
+    p.add_argument("--workers", type=_number(1, integer=True), metavar="N", help="run on a local Dask cluster of N single-threaded "
                    "worker processes, one CPU core each (needs gearjax[distributed]; benchmarks/README.md has the "
                    "measured speed-up)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from OUT.parts")
@@ -443,11 +447,11 @@ def main(argv=None):
     p.add_argument("--starts", type=_number(1, integer=True), default=1, help="multi-start: number of starts (default 1)")
     p.add_argument("--detect-ratio", type=_number(1), default=2.0,
                    help="targets under this factor times their floor are upper bounds (default 2)")
-    p.add_argument("--load-nm", type=float, help="output-shaft load (N m) for spectrum reports that lack it")
-    p.add_argument("--oil-temp-c", type=float, help="oil temperature (degC) for spectrum reports that lack it")
+    p.add_argument("--load-nm", type=_number(0, unit="N m"), help="output-shaft load (N m) for spectrum reports that lack it")
+    p.add_argument("--oil-temp-c", type=_number(), help="oil temperature (degC) for spectrum reports that lack it")
     p.add_argument("--json", metavar="OUT", type=_output, help="write the result as JSON to OUT")
     p.add_argument("--plot", metavar="OUT.png", type=_output, help="plot measured against fitted amplitudes")
-    p.add_argument("--cores", type=_number(1, integer=True), help="run on this many CPU cores (default: all the process may use; "
+    p.add_argument("--cores", type=int, help="run on this many CPU cores (default: all the process may use; "
                    "gearjax.workflows.runtime, and benchmarks/README.md for the measured effect)")
     p.set_defaults(func=cmd_calibrate)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
@@ -456,6 +460,8 @@ def main(argv=None):
                        "signal is resampled to the shaft angle first, so speed drift does not smear the lines.")
     p.add_argument("file", help="recording file (a sidecar FILE.toml may give fs_hz, channels, tach_channel, ppr)")
     p.add_argument("--fs", type=_number(0, above=True, unit="Hz"), help="sample rate (Hz)")
+    p.add_argument("--member", help="the file to read inside a .zip that holds several")
+    p.add_argument("--variable", help="the array to read in a .npz or .mat file that holds several")
     p.add_argument("--channel", type=_index_or_name, help="signal channel: column index counting from 0, or a name "
                    "(default: the first column that is not the tachometer)")
     p.add_argument("--tach-channel", type=_index_or_name, help="tachometer column (index from 0, or name)")

@@ -173,6 +173,29 @@ def test_simulate_failure_without_throw_reports_status_no_nan(thesis):
         assert np.all(np.asarray(getattr(r, name)) == 0.0), name
 
 
+def test_invalid_traced_input_is_its_own_status(thesis):
+    """A NaN or an impossible wear that reaches the model traced (vmap, jit) passes the
+    eager checks; it is reported as invalid input, point by point with throw=False, and
+    not as divergence with advice to reduce dt."""
+    from gearjax.model.simulate import Status, invalid_input
+
+    gb, op = thesis
+    for g in (gb, gj.with_manufacturing_errors(gb, 6, 0), gj.with_wear(gb, 0.05)):
+        assert not bool(invalid_input(g, op))
+
+    def run(w, throw=False):
+        g = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, w)
+        r = gj.simulate(g, op, duration=0.004, settle=0.0, throw=throw)
+        return r.sensor if throw else r.status  # under jit the check rides on the sensor signal
+
+    L = float(gb.stages[0].geometry().L_CD)
+    got = jax.jit(jax.vmap(run))(jnp.array([0.0, np.nan, -1e-6, L, 0.01 * L]))
+    assert got.tolist() == [0, 3, 3, 3, 0]
+    assert Status(3).name == "invalid_input"
+    with pytest.raises(Exception, match="simulation failed: it was given invalid input: a traced parameter is NaN"):
+        jax.block_until_ready(jax.jit(lambda w: run(w, throw=True))(jnp.nan))
+
+
 def test_simulate_failure_raises_under_jit(thesis):
     gb, op = thesis
 

@@ -99,8 +99,13 @@ def test_cli_simulate_json(capsys):
     for st in ("stage1", "stage2"):
         assert set(rep["harmonics"][st]) == {"1", "2", "3"}
         assert all(np.isfinite(v) and v > 0 for v in rep["harmonics"][st].values())
-        assert set(rep["sidebands"][st]["1"]) == {"lower", "upper"}
-    # 0.05 s gives 20 Hz bins: too coarse for a floor within f_r/2 of a line, so it is null, and says so
+        # 0.05 s gives 20 Hz bins: the sidebands 24.75 and 30.5 Hz from their harmonics are 1.24
+        # and 1.53 bins away, inside the Hann main lobe (2 bins), so they are not values
+        sb = rep["sidebands"][st]["1"]
+        assert sb["lower"] is None and sb["upper"] is None
+        assert sb["unresolved"].startswith("unresolved: the sidebands lie 1.")
+    assert "a window at least 1.62 times longer" in rep["sidebands"]["stage1"]["1"]["unresolved"]
+    # too coarse as well for a floor within f_r/2 of a line, so it is null, and says so
     assert rep["noise_floor"] == {"harmonics": None, "sidebands": None}
     assert "no noise floor" in cap.err
 
@@ -166,3 +171,19 @@ def test_json_reports_have_no_nan_or_infinity():
     text = _dumps({"a": float("nan"), "b": [1.0, float("inf"), -float("inf")], "c": {"d": np.float64("nan")}, "e": 2})
     assert json.loads(text) == {"a": None, "b": [1.0, None, None], "c": {"d": None}, "e": 2}
     assert "NaN" not in text and "Infinity" not in text
+
+
+def test_implausible_values_need_a_flag(capsys):
+    """A gear mass in grams (0.9 kg written 900) is possible for some gear but implies
+    6.5e6 kg/m^3 for this one (0.9 kg in a 42.1 mm tip radius and 25 mm face: 6464 kg/m^3
+    as given): an error naming the mass, the density and the flag; with the flag it loads."""
+    from gearjax.files.gearbox_file import plausibility
+
+    with pytest.raises(SystemExit, match=r"stage 1: the pinion mass 900 kg .* implies a density of 6.46e\+06 kg/m\^3 "
+                       r".*pass --allow-implausible"):
+        main(["geometry", "--set", "mass_pinion_kg_1=900"])
+    main(["geometry", "--json", "--set", "mass_pinion_kg_1=900", "--allow-implausible"])
+    assert json.loads(capsys.readouterr().out)
+    gb, _ = gj.load_gearbox(values={"mass_gear_kg_2": 0.00362}, allow_implausible=True)
+    assert len(plausibility(gb)) == 1 and "stage 2: the gear mass" in plausibility(gb)[0]
+    assert plausibility(gj.load_gearbox()[0]) == []

@@ -141,7 +141,23 @@ def bad_files(tmp_path):
     with zipfile.ZipFile(p, "w") as z:
         z.writestr("a.txt", good)
         z.writestr("b.txt", good)
-    cases["zip members"] = (p, {}, "holds 2 files")
+    cases["zip members"] = (p, {}, "holds 2 files .*; choose one with --member NAME")
+    p = tmp_path / "bin.txt"
+    p.write_bytes(bytes(range(256)) * 4)
+    cases["binary as text"] = (p, {}, "bin.txt: not a text file, though its suffix '.txt' says text")
+    p = tmp_path / "binzip.zip"
+    with zipfile.ZipFile(p, "w") as z:
+        z.writestr("a.bin", bytes(range(256)))
+    cases["binary zip member"] = (p, {}, "binzip.zip:a.bin: not a text file")
+    p = tmp_path / "obj.npy"
+    np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    cases["pickle"] = (p, {}, r"obj.npy: not a readable .npy file \(it holds Python objects \(a pickle\), which gearjax "
+                       "does not load")
+    p = tmp_path / "huge.npy"
+    np.save(p, np.full((50, 2), 1e300))
+    cases["huge"] = (p, {}, r"huge.npy: channel 0 \('ch0'\) holds samples up to 1e\+300 .* too large to square")
+    cases["tach as signal"] = (tmp_path / "nofs.txt", {"tach_channel": 2, "ppr": 1, "channels": [2]},
+                               "channel 'ch2' is the tachometer channel")
     p = tmp_path / "nofs.txt"
     p.write_text(good)
     cases["no fs"] = (p, {"fs": None}, "no sample rate: pass fs=")
@@ -161,7 +177,8 @@ def bad_files(tmp_path):
 
 @pytest.mark.parametrize("case", ["short_row", "non_numeric", "nan", "inf", "empty", "format", "zip members", "no fs",
                                   "bad fs", "channel range", "channel name", "names count", "tach without ppr", "bad ppr",
-                                  "missing", "sidecar key"])
+                                  "missing", "sidecar key", "binary as text", "binary zip member", "pickle",
+                                  "tach as signal", "huge"])
 def test_bad_input_raises_a_named_error(tmp_path, case):
     path, kw, match = bad_files(tmp_path)[case]
     kw = {"fs": 1000.0} | kw
@@ -230,6 +247,15 @@ def test_spectrum_cli_errors(tmp_path, capsys):
                        (["--channel", "tach"], "channel 'tach' is the tachometer channel; choose a signal channel")]:
         with pytest.raises(SystemExit, match=msg):
             main(["spectrum", str(p), *tach, *extra])
+    # a zip of several recordings: --member picks one
+    z2 = tmp_path / "two.zip"
+    with zipfile.ZipFile(z2, "w") as z:
+        z.write(p, "a.csv")
+        z.write(p, "b.csv")
+    with pytest.raises(SystemExit, match="holds 2 files .*choose one with --member NAME"):
+        main(["spectrum", str(z2), *tach, "--channel", "acc"])
+    main(["spectrum", str(z2), *tach, "--channel", "acc", "--member", "b.csv", "--json"])
+    assert json.loads(capsys.readouterr().out)["harmonics"]["stage1"]["1"] > 0
     notach = ["spectrum", str(p), "--fs", "20000", "--channel", "0", "--shaft-hz", "24", "--teeth", "20"]
     with pytest.raises(SystemExit, match="revs_per_segment .--revs-per-segment. needs a tachometer"):
         main([*notach, "--revs-per-segment", "4"])

@@ -331,3 +331,27 @@ def test_simulation_report_has_a_floor_far_below_the_mesh_harmonics(simulated):
     for st in ("stage1", "stage2"):
         for i in ("1", "2"):
             assert rep["harmonics"][st][i] > 100 * rep["noise_floor"]["harmonics"][st][i]
+
+
+def test_sidebands_the_window_cannot_resolve_are_not_values():
+    """A sideband j f_r from its harmonic is resolved by the Hann window when it lies at
+    least 2 frequency bins (fs/N) away. Two records of the same 1 kHz line with 10 %
+    sidebands at +-25 Hz: 0.2 s (5 bins) reads 0.1; 0.05 s (1.25 bins) would read 0.26, most
+    of it the harmonic's main lobe, and the report gives null with the reason."""
+    from gearjax.workflows.reports import format_lines, lines_report
+
+    fs = 20_000.0
+    for seconds, resolved in ((0.2, True), (0.05, False)):
+        t = np.arange(int(seconds * fs)) / fs
+        x = (1 + 0.2 * np.cos(2 * np.pi * 25 * t)) * np.cos(2 * np.pi * 1000 * t)
+        ml = gj.mesh_line_amplitudes(x, fs, [1000.0], [25.0], harmonics=(1,), sidebands=(1,), floor=False)
+        assert float(ml.sideband_bins[0, 0]) == pytest.approx(25 * seconds)
+        rep = lines_report(ml, [1000.0], [25.0], {}, "m/s^2", with_floor=False)
+        sb = rep["sidebands"]["stage1"]["1"]
+        if resolved:
+            assert sb == {"lower": pytest.approx(0.1, rel=1e-3), "upper": pytest.approx(0.1, rel=1e-3)}
+        else:
+            assert float(ml.sidebands[0, 0, 0, 0]) > 0.2  # what a value would have claimed: over twice the truth
+            assert sb["lower"] is None and sb["upper"] is None
+            assert "1.25 frequency bins" in sb["unresolved"] and "1.6 times longer" in sb["unresolved"]
+            assert "sidebands unresolved" in format_lines(rep, "x")

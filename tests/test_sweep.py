@@ -50,7 +50,7 @@ def test_a_failed_point_is_recorded_and_the_sweep_goes_on(thesis):
     assert list(ds.status.values) == [0, 1]
     assert np.all(np.isfinite(ds.harmonic_amplitude.values[0]))
     assert np.all(np.isnan(ds.harmonic_amplitude.values[1]))
-    assert ds.status.attrs["flag_meanings"] == "ok diverged max_steps"
+    assert ds.status.attrs["flag_meanings"] == "ok diverged max_steps invalid_input"
 
 
 def _cli(*args):
@@ -213,3 +213,43 @@ def test_chunks_spread_over_several_devices(thesis, tmp_path):
     assert two.attrs["ran_on"] == "2 local JAX device(s)"
     one = sweep(gb, op, grid={"wear_ratio_1": [0.0, 0.03, 0.06, 0.09]}, settings=S, chunk=1, progress=False)
     xr.testing.assert_allclose(two.drop_attrs(), one.drop_attrs(), rtol=1e-12, atol=0)
+
+
+class _FakeRunner:
+    """Stands in for `Runner` where the sweep's bookkeeping, not the model, is under test:
+    amplitudes a fixed function of the point's value; raises on the chunks in `fail`."""
+
+    def __init__(self, fail=()):
+        self.fail, self.calls = set(fail), 0
+
+    def __call__(self, values, device=None):
+        self.calls += 1
+        if self.calls in self.fail:
+            raise RuntimeError("a chunk failed")
+        v = np.asarray(values)[:, 0]
+        n = len(v)
+        return (np.ones((n, 2, 3)) * v[:, None, None], np.ones((n, 2, 3, 1, 2)) * v[:, None, None, None, None], v,
+                np.zeros(n, int))
+
+
+def test_failures_keep_finished_chunks_and_leave_no_empty_parts_folder(thesis, tmp_path):
+    """A sweep that fails before any chunk is finished leaves no OUT.parts to block the
+    corrected command; one that fails later keeps its finished chunks for resume; a chunk
+    file damaged on disk is named, computed again, and the result is the same."""
+    gb, op = thesis
+    grid = {"wear_ratio_1": [0.01, 0.02, 0.03]}
+    out, parts = tmp_path / "s.nc", tmp_path / "s.nc.parts"
+    kw = dict(grid=grid, settings=S, chunk=1, out=out, progress=False)
+    with pytest.raises(RuntimeError, match="a chunk failed"):
+        sweep(gb, op, runner=_FakeRunner(fail={1}), **kw)
+    assert not parts.exists()
+    with pytest.raises(RuntimeError, match="a chunk failed"):
+        sweep(gb, op, runner=_FakeRunner(fail={3}), **kw)
+    assert sorted(f.name for f in parts.glob("chunk_*.npz")) == ["chunk_000000.npz", "chunk_000001.npz"]
+    (parts / "chunk_000000.npz").write_bytes(b"not a chunk")
+    run = _FakeRunner()
+    with pytest.warns(UserWarning, match=r"chunk_000000.npz: cannot read this finished chunk .*; it is computed again"):
+        ds = sweep(gb, op, runner=run, resume=True, **kw)
+    assert run.calls == 2  # chunks 0 (damaged) and 2; chunk 1 was kept
+    assert not parts.exists() and out.exists()
+    np.testing.assert_allclose(ds.rms.values, grid["wear_ratio_1"])

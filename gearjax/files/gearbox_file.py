@@ -100,24 +100,53 @@ def read_gearbox_file(path=None) -> dict:
         raise GearboxFileError(f"{path}: not valid TOML: {e}") from None
 
 
-def load_gearbox(path=None, values: dict | None = None) -> tuple[Gearbox, OperatingPoint]:
+def load_gearbox(path=None, values: dict | None = None, allow_implausible: bool = False
+                 ) -> tuple[Gearbox, OperatingPoint]:
     """Load a gearbox file (default: the embedded thesis gearbox).
 
     `values` {name: human value} overrides what the file says (`set_values`; names and
     units of `gearjax.parameters`), as the command line's `--set NAME=VALUE` does.
-    **Returns:** `(gearbox, operating_point)`; the operating point comes from the file's
-    optional `[operating_point]` table (defaults 1485 rpm, 316 N m, 60 degC).
+    `allow_implausible` accepts values that are possible but implausible (`plausibility`;
+    CLI `--allow-implausible`). **Returns:** `(gearbox, operating_point)`; the operating
+    point comes from the file's optional `[operating_point]` table (defaults 1485 rpm,
+    316 N m, 60 degC).
     """
     path = Path(path) if path is not None else default_gearbox_path()
     data = read_gearbox_file(path)
     if values:
         data = set_values(data, values)
-    return gearbox_from_dict(data, str(path))
+    return gearbox_from_dict(data, str(path), allow_implausible)
 
 
-def gearbox_from_dict(data: dict, path: str = "<dict>") -> tuple[Gearbox, OperatingPoint]:
+# implied density m / (pi r_a^2 b) of a gear body (kg/m^3): a solid steel disc of the tip
+# radius is 7850; bores and webs lower it, a pinion cut on its shaft raises it (thesis
+# stage-2 pinion: 14,400); a mass in grams or tonnes misses this window by 1000
+DENSITY_RANGE = (100.0, 1.0e5)
+
+
+def plausibility(gearbox) -> list[str]:
+    """Why the values of `gearbox` look wrong though each is possible (empty: nothing):
+    the density each gear's mass implies against its tip circle and face width, which a
+    mass in grams, or a module or face width in the wrong unit, takes out of
+    `DENSITY_RANGE`."""
+    out = []
+    for j, st in enumerate(gearbox.stages):
+        g = st.geometry()
+        for gear, m, r_a in (("pinion", st.mass_p, g.r_ap), ("gear", st.mass_g, g.r_ag)):
+            rho = float(m) / (math.pi * float(r_a) ** 2 * float(st.b))
+            if not DENSITY_RANGE[0] <= rho <= DENSITY_RANGE[1]:
+                out.append(f"stage {j + 1}: the {gear} mass {float(m):.4g} kg in a tip circle of radius "
+                           f"{float(r_a) * 1e3:.4g} mm and a face width of {float(st.b) * 1e3:.4g} mm implies a density "
+                           f"of {rho:.3g} kg/m^3 (steel 7850; allowed {DENSITY_RANGE[0]:g}-{DENSITY_RANGE[1]:g}): is a "
+                           "unit off (grams for kg, or the module or face width)?")
+    return out
+
+
+def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool = False
+                      ) -> tuple[Gearbox, OperatingPoint]:
     """Build `(Gearbox, OperatingPoint)` from the parsed contents of a gearbox file (its
-    keys, units, defaults and bounds: `gearjax.parameters.REGISTRY`)."""
+    keys, units, defaults and bounds: `gearjax.parameters.REGISTRY`); values that are
+    possible but implausible (`plausibility`) are an error unless `allow_implausible`."""
     schema = file_schema()
     top = schema[""]
     for k in data:
@@ -221,6 +250,10 @@ def gearbox_from_dict(data: dict, path: str = "<dict>") -> tuple[Gearbox, Operat
     sensor = Sensor(weights, float(sec("sensor", "gain")))
     gearbox = Gearbox(stages=tuple(stages), bearings=bearings, shafts=shafts, motor=motor,
                       load_inertia=float(sec("load", "inertia_kgm2")), oil=oil, friction=friction, sensor=sensor)
+    odd = plausibility(gearbox)
+    if odd and not allow_implausible:
+        raise GearboxFileError(f"{path}: implausible values: " + "; ".join(odd) + " If they are right, pass "
+                               "--allow-implausible (Python: allow_implausible=True).")
     opd = {k: data.get("operating_point", {}).get(k, schema["operating_point"][k].default)
            for k in ("speed_rpm", "load_nm", "oil_temp_c")}
     try:

@@ -139,6 +139,16 @@ def _check_finite(d, names, where):
         c, i = np.argwhere(bad)[0]
         raise RecordingError(f"{where}: channel {c} ({names[c]!r}) has {int(bad[c].sum())} NaN or inf samples, the first "
                              f"at sample {i} (row {i + 1}); remove or repair them before analysis")
+    big = np.abs(d) > MAX_SAMPLE
+    if big.any():  # the spectra sum squared samples: beyond this float64 overflows to inf
+        c, i = np.argwhere(big)[0]
+        raise RecordingError(f"{where}: channel {c} ({names[c]!r}) holds samples up to {float(np.abs(d[c]).max()):.3g} "
+                             f"(the first at row {i + 1}), beyond {MAX_SAMPLE:g}, too large to square and sum in float64; "
+                             "rescale the data (e.g. to m/s^2 or g)")
+
+
+# largest sample magnitude: N squared samples with N up to 1e8 stay below float64's 1.8e308
+MAX_SAMPLE = 1e100
 
 
 def _channel_index(key, names, where) -> int:
@@ -268,7 +278,8 @@ def _read_any(path: Path, member, variable):
         try:
             text = path.read_text()
         except UnicodeDecodeError:
-            raise RecordingError(f"{where}: not a text file") from None
+            raise RecordingError(f"{where}: not a text file, though its suffix {suf!r} says text; give a binary "
+                                 "recording the suffix of its format (.npy, .npz, .mat)") from None
         a, names = _read_text(text, where)
         return a, names, None
     if suf == ".zip":
@@ -280,28 +291,40 @@ def _read_any(path: Path, member, variable):
             files = [n for n in z.namelist() if not n.endswith("/")]
             if member is None:
                 if len(files) != 1:
-                    raise RecordingError(f"{where}: the archive holds {len(files)} files {files}; choose one with member=")
+                    raise RecordingError(f"{where}: the archive holds {len(files)} files {files}; choose one with "
+                                         "--member NAME (Python: member=, or member = \"NAME\" in the sidecar FILE.toml)")
                 member = files[0]
             if member not in files:
                 raise RecordingError(f"{where}: no member {member!r}; members: {files}")
-            a, names = _read_text(z.read(member).decode("utf-8", errors="strict"), f"{where}:{member}")
+            try:
+                text = z.read(member).decode("utf-8", errors="strict")
+            except UnicodeDecodeError:
+                raise RecordingError(f"{where}:{member}: not a text file (a zip member must be delimited text)") from None
+            a, names = _read_text(text, f"{where}:{member}")
         return a, names, None
     if suf == ".npy":
         try:
             a = np.load(path, allow_pickle=False)
-        except ValueError as e:
-            raise RecordingError(f"{where}: not a readable .npy file ({e})") from None
+        except (ValueError, EOFError, OSError) as e:
+            raise RecordingError(f"{where}: not a readable .npy file ({_why_not_numpy(e)})") from None
         return _orient(a, where), None, None
     if suf == ".npz":
         try:
             with np.load(path, allow_pickle=False) as z:
                 items = {k: z[k] for k in z.files}
-        except (ValueError, zipfile.BadZipFile) as e:
-            raise RecordingError(f"{where}: not a readable .npz file ({e})") from None
+        except (ValueError, EOFError, OSError, zipfile.BadZipFile) as e:
+            raise RecordingError(f"{where}: not a readable .npz file ({_why_not_numpy(e)})") from None
         return _from_mapping(items, variable, where)
     if suf == ".mat":
         return _read_mat(path, variable, where)
     raise RecordingError(f"{where}: unknown format {suf!r}; supported: {TEXT_SUFFIXES + ('.zip', '.npy', '.npz', '.mat')}")
+
+
+def _why_not_numpy(e) -> str:
+    """NumPy's reason, without its advice to load pickles (code from the file would run)."""
+    if "allow_pickle" in str(e):
+        return "it holds Python objects (a pickle), which gearjax does not load: save a numeric array"
+    return str(e)
 
 
 def _sidecar(path: Path, sidecar):

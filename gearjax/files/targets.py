@@ -28,6 +28,7 @@ import csv
 import dataclasses
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -168,6 +169,10 @@ def rows_from_report(report: dict, where: str, load_nm=None, oil_temp_c=None, un
             rows.append({"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage, "harmonic": int(i),
                          "sideband": 0, "amplitude": a, **extra, **floor((nf_h.get(st) or {}).get(i))})
             sb = report["sidebands"].get(st, {}).get(i)
+            if sb is not None and sb.get("lower") is None:  # unresolved by the report's window: no target
+                warnings.warn(f"{where}: stage {stage} harmonic {i}: no sideband targets, the report has them "
+                              f"{sb.get('unresolved', 'unresolved')}", stacklevel=2)
+                continue
             if sb is not None:
                 sb_f = (nf_s.get(st) or {}).get(i) or {}
                 for side, sign in (("lower", -1), ("upper", 1)):

@@ -81,6 +81,7 @@ class Status(enum.IntEnum):
     ok = 0
     diverged = 1
     max_steps = 2
+    invalid_input = 3
 
     @property
     def message(self) -> str:
@@ -95,7 +96,24 @@ _STATUS_MESSAGES = {
                       "stiffness and mass values"),
     Status.max_steps: ("hit max_steps before its end time: raise max_steps, loosen rtol/atol, or use a fixed step "
                        "(adaptive=False)"),
+    Status.invalid_input: ("was given invalid input: a traced parameter is NaN or infinite, or a wear depth is negative "
+                           "or removes the whole path of contact (wear_depth + wear_depth_gear >= L_CD); check the "
+                           "values swept, vmapped or fitted"),
 }
+
+
+def invalid_input(gearbox, op):
+    """True (a traced bool) when a float in `gearbox` or `op` is NaN or infinite, or a wear
+    depth is negative or leaves no path of contact: values that reach the model as traced
+    arrays (under `jit`, `vmap`, `grad`) and so pass the eager checks."""
+    leaves = [jnp.asarray(x) for x in jax.tree_util.tree_leaves((gearbox, op))
+              if isinstance(x, (float, np.floating)) or (isinstance(x, (jax.Array, np.ndarray))
+                                                          and jnp.issubdtype(x.dtype, jnp.inexact))]
+    bad = ~jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    for st in gearbox.stages:
+        L_CD = st.geometry().L_CD
+        bad = bad | (st.wear_depth < 0) | (st.wear_depth_gear < 0) | (st.wear_depth + st.wear_depth_gear >= L_CD)
+    return bad
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,9 +283,12 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
                 raise SimulationError(f"simulation with solver={solver!r}, dt={dt:g} s, max_steps={max_steps} "
                                       f"to t={settle + duration:g} s {code.message}")
         else:
-            resp = eqx.tree_at(lambda r: r.sensor, resp, eqx.error_if(
-                resp.sensor, resp.status != 0,
-                f"simulation failed: it {Status.diverged.message}; or it {Status.max_steps.message}"))
+            # one check per failure, so the message says which (under vmap: of some point of the
+            # batch; with throw=False, Response.status says it point by point)
+            sensor = resp.sensor
+            for code in (Status.invalid_input, Status.diverged, Status.max_steps):
+                sensor = eqx.error_if(sensor, resp.status == int(code), f"simulation failed: it {code.message}")
+            resp = eqx.tree_at(lambda r: r.sensor, resp, sensor)
     return resp
 
 
@@ -302,8 +323,10 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
         # for the stiffness ripple: the contact law can hold such a run bounded, so test it directly
         w_max = jax.lax.stop_gradient(max_natural_frequency(model))
         bad = bad | (dt * w_max > 2.6)
-    # after max_steps diffrax fills the unreached saves with inf: report max_steps first
+    # after max_steps diffrax fills the unreached saves with inf: report max_steps first; bad
+    # input before either (it makes the run diverge, and "reduce dt" would mislead)
     status = jnp.where(max_steps_hit, int(Status.max_steps), jnp.where(bad, int(Status.diverged), int(Status.ok)))
+    status = jnp.where(invalid_input(gearbox, op), int(Status.invalid_input), status)
     # Replace a failed trajectory by zeros so no NaN leaks out (q, v, accelerations, sensor);
     # `status` says it failed.
     ok = status == 0

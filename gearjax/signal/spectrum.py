@@ -158,7 +158,11 @@ class MeshLines(NamedTuple):
     Shapes: `S` stages, `I` harmonics, `J` sideband orders; the last axis of the
     sideband arrays is (lower `i f_m - j f_r`, upper `i f_m + j f_r`). The `*_floor`
     arrays are the noise floor next to each line (`noise_floor`, band `f_r / 2`), NaN-
-    free; zero when the floor was not requested. Frequencies in Hz (or orders)."""
+    free; zero when the floor was not requested. Frequencies in Hz (or orders).
+    `sideband_bins` (S, J): how far each sideband order lies from its harmonic, `j f_r`, in
+    frequency bins `fs / N` of the analysis window (N samples per segment); the Hann
+    window separates two lines only at `RESOLVED_BINS` = 2 bins or more (its main lobe
+    is +-2 bins wide), so a sideband closer than that reads the harmonic's leakage."""
 
     harmonics: jnp.ndarray  # (S, I)
     sidebands: jnp.ndarray  # (S, I, J, 2)
@@ -166,6 +170,10 @@ class MeshLines(NamedTuple):
     sideband_floor: jnp.ndarray  # (S, I, J, 2)
     harmonic_frequency: jnp.ndarray  # (S, I)
     sideband_frequency: jnp.ndarray  # (S, I, J, 2)
+    sideband_bins: jnp.ndarray | None = None  # (S, J)
+
+
+RESOLVED_BINS = 2.0  # half-width of the Hann window's main lobe, in bins
 
 
 def line_frequencies(mesh_frequency, shaft_frequency, harmonics=(1, 2, 3), sidebands=(1,)):
@@ -216,7 +224,10 @@ def mesh_line_amplitudes(x, fs, mesh_frequency, shaft_frequency, harmonics=(1, 2
         sf = noise_floor(x, fs, f_s, 0.5 * fr[:, None, None, None], nperseg=nperseg, overlap=overlap)
     else:
         hf, sf = jnp.zeros_like(harm), jnp.zeros_like(side)
-    return MeshLines(harm, side, hf, sf, f_h, f_s)
+    n_win = x.shape[-1] if nperseg is None else nperseg
+    bins = (jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))[:, None] * jnp.asarray(sidebands, dtype=float)[None, :]
+            * (n_win / fs))
+    return MeshLines(harm, side, hf, sf, f_h, f_s, bins)
 
 
 def mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), signal=None, nperseg=None, overlap: float = 0.5,

@@ -33,6 +33,8 @@ def plot_lines(path, spectrum, rep: dict, title: str):
             fi = int(i) * fm
             ax.plot(fi, a, "v", color=colours[j % 2], ms=7, label=f"stage {j + 1}: i f_m" if i == "1" else None)
             sb = rep["sidebands"][key][i]
+            if sb["lower"] is None:  # unresolved by the window: no value to mark
+                continue
             ax.plot([fi - fr, fi + fr], [sb["lower"], sb["upper"]], "o", mfc="none", color=colours[j % 2], ms=5,
                     label=f"stage {j + 1}: i f_m +- f_r" if i == "1" else None)
     ax.set_xlabel("frequency (Hz)")

@@ -37,15 +37,30 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
                  with_floor: bool = True, sideband_shaft_hz=None) -> dict:
     """The JSON layout shared by `gearjax simulate` and `gearjax spectrum`: harmonic and
     first-order sideband amplitudes of each stage, and the noise floor next to each line
-    (`gearjax.signal.spectrum.MeshLines`, one sideband order; null when `with_floor` is False)."""
+    (`gearjax.signal.spectrum.MeshLines`, one sideband order; null when `with_floor` is False).
+    Sidebands the analysis window does not resolve (`MeshLines.sideband_bins` below
+    `RESOLVED_BINS`) are null, with the reason under "unresolved", never a value."""
+    from ..signal.spectrum import RESOLVED_BINS
+
     harm, side = np.asarray(lines.harmonics), np.asarray(lines.sidebands)
     hf, sf = np.asarray(lines.harmonic_floor), np.asarray(lines.sideband_floor)
     S, n_h = harm.shape
+    bins = None if lines.sideband_bins is None else np.asarray(lines.sideband_bins)[:, 0]
+    unresolved = {}  # stage index -> why its first-order sidebands are not values
+    for j in range(S if bins is not None else 0):
+        if not bins[j] >= RESOLVED_BINS:
+            unresolved[j] = (f"unresolved: the sidebands lie {bins[j]:.3g} frequency bins from their harmonic, and the "
+                             f"Hann window separates lines only {RESOLVED_BINS:g} bins apart; analyse a window at least "
+                             f"{RESOLVED_BINS / bins[j]:.3g} times longer")
 
     def per_stage(h, s):
+        def sides(j, i):
+            if j in unresolved:
+                return {"lower": None, "upper": None, "unresolved": unresolved[j]}
+            return {"lower": float(s[j, i, 0, 0]), "upper": float(s[j, i, 0, 1])}
+
         return ({f"stage{j + 1}": {str(i + 1): float(h[j, i]) for i in range(n_h)} for j in range(S)},
-                {f"stage{j + 1}": {str(i + 1): {"lower": float(s[j, i, 0, 0]), "upper": float(s[j, i, 0, 1])}
-                                   for i in range(n_h)} for j in range(S)})
+                {f"stage{j + 1}": {str(i + 1): sides(j, i) for i in range(n_h)} for j in range(S)})
 
     h, sb = per_stage(harm, side)
     h_f, sb_f = per_stage(hf, sf) if with_floor else (None, None)
@@ -95,6 +110,9 @@ def format_lines(rep: dict, what: str) -> str:
                 v = nf[key2][key][i]
                 return f"{(v if side is None else v[side]):9.3g}"
 
+            if sb["lower"] is None:
+                out.append(f"  {i}x f_m: {a:10.4g} [{fmt('harmonics')}]   sidebands {sb['unresolved']}")
+                continue
             out.append(f"  {i}x f_m: {a:10.4g} [{fmt('harmonics')}]   lower sideband {sb['lower']:10.4g} "
                   f"[{fmt('sidebands', 'lower')}]   upper sideband {sb['upper']:10.4g} [{fmt('sidebands', 'upper')}]")
     return "\n".join(out)

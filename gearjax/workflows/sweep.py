@@ -50,6 +50,7 @@ import os
 import shutil
 import uuid
 import warnings
+import zipfile
 from pathlib import Path
 
 import jax
@@ -310,6 +311,7 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
             if old != key:
                 raise SweepError(f"{parts} belongs to a different sweep (other parameters, values, settings, chunk or "
                                  "gearbox): resume needs exactly the same command; delete the folder to start again")
+        created = not parts.exists()
         parts.mkdir(parents=True, exist_ok=True)
         spec_file.write_text(json.dumps({"key": key, "names": p.names, "n_points": len(p), "chunk": chunk}))
 
@@ -318,8 +320,14 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
         for k in range(n_chunks):
             f = parts / f"chunk_{k:06d}.npz"
             if f.exists():
-                with np.load(f) as z:
-                    results[k] = {n: z[n] for n in z.files}
+                try:
+                    with np.load(f) as z:
+                        results[k] = {n: z[n] for n in z.files}
+                except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+                    # chunks are written atomically, so this file was damaged afterwards
+                    warnings.warn(f"{f}: cannot read this finished chunk ({e}); it is computed again", stacklevel=2)
+                    f.unlink()
+                    results.pop(k, None)
     todo = [k for k in range(n_chunks) if k not in results]
 
     def chunk_values(k):
@@ -363,6 +371,13 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
         if parts is not None:
             warnings.warn(f"sweep interrupted: {len(results)} of {n_chunks} chunks are saved in {parts}; run the same "
                           "command with resume (CLI --resume) to finish it", stacklevel=2)
+        raise
+    except BaseException:
+        bar.close()
+        # a sweep that fails before it finishes any chunk leaves no folder behind to block
+        # the corrected command; finished chunks stay for --resume
+        if parts is not None and created and not any(parts.glob("chunk_*.npz")):
+            shutil.rmtree(parts, ignore_errors=True)
         raise
     bar.close()
     ds = _dataset(p, results, n_chunks, chunk, gearbox_file)
