@@ -19,7 +19,9 @@ def _tables() -> str:
     from gearjax import parameters as P
 
     def bounds(p):
-        return "" if p.lo is None else p.bounds_text()
+        if p.lo is None:
+            return ""
+        return p.bounds_text() + ("" if p.plausible is None else f"; plausible {p.plausible[0]:g} to {p.plausible[1]:g}")
 
     def default(p):
         return "" if p.default is None else f"`{p.default!r}`"

@@ -67,7 +67,7 @@ def cmd_parameters(args):
         where = None if p.key is None else (f"[[stage]] {p.key}" if p.section == "stage" else
                                             (p.key if p.section == "" else f"[{p.section}] {p.key}"))
         rows.append({"name": n, "unit": p.unit, "bounds": None if p.lo is None else p.bounds_text(),
-                     "file": where, "default": p.default, "sweep": p.traced, "fit": p.fit,
+                     "plausible": None if p.plausible is None else list(p.plausible), "file": where, "default": p.default, "sweep": p.traced, "fit": p.fit,
                      "description": p.description})
     if args.json:
         print(_dumps(rows, indent=1))

@@ -63,7 +63,9 @@ class Parameter:
     (a bounded map has no slope at its bound); `determined_se` the standard error in the
     unconstrained coordinate under which a fit calls the parameter determined;
     `relative`: a factor on values of the gearbox as given (its value there is 1 by
-    definition, and it has no file key).
+    definition, and it has no file key); `plausible` (lo, hi) in the same unit, inside
+    the bounds: outside it a value is possible but most likely in the wrong unit, and the
+    gearbox file refuses it unless told `allow_implausible` (`implausible`).
     """
 
     name: str
@@ -88,6 +90,18 @@ class Parameter:
     start_floor: float = 0.0
     determined_se: float = 0.5
     relative: bool = False
+    plausible: tuple | None = None
+
+    def implausible(self, value) -> str | None:
+        """Why `value` (human) is implausible (`plausible`), or None."""
+        if self.plausible is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+            return None
+        lo, hi = self.plausible
+        if lo <= value <= hi:
+            return None
+        unit = "" if self.unit == "-" else f" {self.unit}"
+        return (f"{self.key or self.name} = {value:g}{unit} is possible but implausible: expected {lo:g} to {hi:g}{unit} "
+                f"({self.description}); is the unit right?")
 
     @property
     def traced(self) -> bool:
@@ -294,12 +308,14 @@ def _bearing_scale() -> dict:
 _STAGE = {
     "teeth_pinion": dict(description="pinion tooth number", unit="-", kind="int", required=True, lo=5, hi=1000),
     "teeth_gear": dict(description="gear tooth number", unit="-", kind="int", required=True, lo=5, hi=1000),
-    "normal_module_mm": dict(description="normal module", unit="mm", kind="pos", required=True, lo=0.05, hi=100.0, scale=1e-3),
+    "normal_module_mm": dict(description="normal module", unit="mm", kind="pos", required=True, lo=0.05, hi=100.0, scale=1e-3,
+                             plausible=(0.2, 50.0)),
     "normal_pressure_angle_deg": dict(description="normal pressure angle", unit="deg", kind="pos", default=20.0,
                                       lo=10.0, hi=35.0),
     "helix_angle_deg": dict(description="helix angle (0: spur)", unit="deg", kind="num", required=True, lo=0.0,
                             hi=45.0),
-    "face_width_mm": dict(description="face width", unit="mm", kind="pos", required=True, lo=0.1, hi=2000.0, scale=1e-3),
+    "face_width_mm": dict(description="face width", unit="mm", kind="pos", required=True, lo=0.1, hi=2000.0, scale=1e-3,
+                          plausible=(1.0, 1500.0)),
     "profile_shift_pinion": dict(description="pinion profile-shift coefficient", unit="-", default=0.0, lo=-2.0,
                                  hi=2.0),
     "profile_shift_gear": dict(description="gear profile-shift coefficient", unit="-", default=0.0, lo=-2.0, hi=2.0),
@@ -311,8 +327,10 @@ _STAGE = {
                                kind="pos", lo=0.1, hi=1e4, scale=1e-3),
     "pinion_hand": dict(description="hand of the pinion's helix, 'LH' or 'RH' (flips the axial force)", unit="-",
                         kind="hand", required=True),
-    "mass_pinion_kg": dict(description="pinion mass", unit="kg", kind="pos", required=True, lo=1e-4, hi=1e5),
-    "mass_gear_kg": dict(description="gear mass", unit="kg", kind="pos", required=True, lo=1e-4, hi=1e5),
+    "mass_pinion_kg": dict(description="pinion mass", unit="kg", kind="pos", required=True, lo=1e-4, hi=1e5,
+                           plausible=(0.005, 1e4)),
+    "mass_gear_kg": dict(description="gear mass", unit="kg", kind="pos", required=True, lo=1e-4, hi=1e5,
+                         plausible=(0.005, 1e4)),
     "inertia_pinion_kgm2": dict(description="pinion polar moment of inertia (default: solid disk m r^2/2 at the "
                                 "reference radius)", unit="kg m^2", kind="pos", lo=0.0, hi=1e5, lo_open=True,
                                 acc=lambda: _stage_leaf("inertia_p"), fit="log"),
@@ -328,7 +346,8 @@ _STAGE = {
     "stiffness_density_n_per_mm_um": dict(description="mesh stiffness per unit contact-line length k_l (the file "
                                           "also takes \"iso\": ISO 6336-1)", unit="N/(mm um)", kind="stiff",
                                           required=True, lo=0.0, hi=1e3, lo_open=True, scale=N_PER_MM_UM,
-                                          acc=lambda: _stage_leaf("stiffness_density"), fit="log"),
+                                          acc=lambda: _stage_leaf("stiffness_density"), fit="log",
+                                          plausible=(1.0, 100.0)),
     "mesh_damping_ratio": dict(description="mesh damping ratio xi, C = 2 xi sqrt(K m_e)", unit="-", default=0.05,
                                lo=0.0, hi=1.0, acc=lambda: _stage_leaf("damping_ratio"), fit="log"),
     "wear_ratio": dict(description="uniform pinion wear depth over the path of contact, delta / L_CD (removes the "
@@ -353,12 +372,13 @@ _STAGE = {
     "mesh_phase_mm": dict(description="transverse offset of pair 1 at t = 0", unit="mm", default=0.0, lo=-1e3,
                           hi=1e3, scale=1e-3, acc=lambda: _stage_leaf("mesh_phase"), fit="linear"),
     "young_modulus_gpa": dict(description="Young's modulus of both gears", unit="GPa", kind="pos", default=206.0,
-                              lo=1.0, hi=1e3, scale=1e9, acc=lambda: _stage_leaf("young_modulus"), fit="log"),
+                              lo=1.0, hi=1e3, scale=1e9, acc=lambda: _stage_leaf("young_modulus"), fit="log",
+                              plausible=(40.0, 700.0)),
     "poisson_ratio": dict(description="Poisson's ratio of both gears", unit="-", default=0.3, lo=0.0, hi=0.5,
                           hi_open=True, acc=lambda: _stage_leaf("poisson_ratio"), fit="logit", fit_range=(0.0, 0.5)),
     "roughness_um": dict(description="composite rms surface roughness S0 of the unworn flanks", unit="um",
                          default=0.07, lo=0.0, hi=10.0, scale=1e-6, acc=lambda: _stage_leaf("roughness"), fit="log",
-                         start_floor=1e-4),
+                         start_floor=1e-4, plausible=(0.005, 5.0)),
     "pairs_tracked": dict(description="tooth pairs tracked (default ceil(eps_gamma))", unit="-", kind="int", lo=1,
                           hi=100),
     # manufacturing errors (gearjax.model.errors, docs/model/errors.md)
@@ -439,24 +459,25 @@ def _entries() -> dict:
                   "gearbox as given; no file key)", "-", 0.0, 1e3, lo_open=True, **_bearing_scale(), fit="log",
                   relative=True),
         Parameter("motor_inertia_kgm2", "drive motor rotor inertia", "kg m^2", 0.0, 1e5, lo_open=True, section="motor",
-                  key="inertia_kgm2", kind="pos", required=True, **_gb_leaf(lambda g: g.motor.inertia), fit="log"),
+                  key="inertia_kgm2", kind="pos", required=True, **_gb_leaf(lambda g: g.motor.inertia), fit="log",
+                  plausible=(1e-5, 100.0)),
         Parameter("controller_bandwidth_hz", "bandwidth of the motor's PI speed controller (0: no feedback)", "Hz",
                   0.0, 1e3, section="motor", key="controller_bandwidth_hz", default=2.0, scale=2 * math.pi),
         Parameter("controller_damping", "damping ratio of the motor's PI speed controller", "-", 0.0, 10.0,
                   lo_open=True, section="motor", key="controller_damping", kind="pos", default=1.0),
         Parameter("load_inertia_kgm2", "load inertia on the output shaft", "kg m^2", 0.0, 1e5, lo_open=True,
                   section="load", key="inertia_kgm2", kind="pos", required=True,
-                  **_gb_leaf(lambda g: g.load_inertia), fit="log"),
+                  **_gb_leaf(lambda g: g.load_inertia), fit="log", plausible=(1e-5, 1e3)),
         Parameter("oil_name", "name of the lubricant (for the record)", "-", section="oil", key="name", kind="str"),
         Parameter("oil_viscosity_40c_cst", "kinematic viscosity of the oil at 40 degC", "cSt", 0.0, 1e5, lo_open=True,
                   section="oil", key="viscosity_40c_cst", kind="pos", required=True, scale=1e-6,
-                  **_gb_leaf(lambda g: g.oil.nu40), fit="log"),
+                  **_gb_leaf(lambda g: g.oil.nu40), fit="log", plausible=(1.0, 5000.0)),
         Parameter("oil_viscosity_100c_cst", "kinematic viscosity of the oil at 100 degC (below the 40 degC value)",
                   "cSt", 0.0, 1e5, lo_open=True, section="oil", key="viscosity_100c_cst", kind="pos", required=True,
-                  scale=1e-6, **_gb_leaf(lambda g: g.oil.nu100), fit="log"),
+                  scale=1e-6, **_gb_leaf(lambda g: g.oil.nu100), fit="log", plausible=(0.5, 500.0)),
         Parameter("oil_density_15c_kg_per_l", "oil density at 15 degC", "kg/l", 0.0, 10.0, lo_open=True,
                   section="oil", key="density_15c_kg_per_l", kind="pos", required=True, scale=1e3,
-                  **_gb_leaf(lambda g: g.oil.density15), fit="log"),
+                  **_gb_leaf(lambda g: g.oil.density15), fit="log", plausible=(0.6, 1.5)),
         Parameter("oil_thermal_expansion_per_k", "volumetric thermal expansion coefficient of the oil", "1/K", 0.0,
                   1e-2, section="oil", key="thermal_expansion_per_k", default=6.5e-4,
                   **_gb_leaf(lambda g: g.oil.expansion)),

@@ -187,3 +187,12 @@ def test_implausible_values_need_a_flag(capsys):
     gb, _ = gj.load_gearbox(values={"mass_gear_kg_2": 0.00362}, allow_implausible=True)
     assert len(plausibility(gb)) == 1 and "stage 2: the gear mass" in plausibility(gb)[0]
     assert plausibility(gj.load_gearbox()[0]) == []
+    # single values out of their registry entry's plausible range
+    for name, value, msg in [("young_modulus_gpa_2", 3.0, r"\[stage 2\] young_modulus_gpa = 3 GPa is possible but "
+                              r"implausible: expected 40 to 700 GPa"),
+                             ("stiffness_density_n_per_mm_um_1", 0.011, "stiffness_density_n_per_mm_um = 0.011"),
+                             ("roughness_um_1", 7.0, r"roughness_um = 7 um .* expected 0.005 to 5 um"),
+                             ("oil_density_15c_kg_per_l", 2.5, r"\[oil\] density_15c_kg_per_l = 2.5")]:
+        with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=msg):
+            gj.load_gearbox(values={name: value})
+        assert gj.load_gearbox(values={name: value}, allow_implausible=True)

@@ -4,6 +4,7 @@ through all four (the gearbox file's value reads back through the registry, unde
 where the value is traced)."""
 
 import argparse
+from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -203,3 +204,16 @@ def test_unknown_and_misused_names_say_what_is_allowed():
         P.get("teeth_pinion_1").apply(GB, OP, 20)
     np.testing.assert_allclose(P.get("bearing_stiffness_scale").apply(GB, OP, 2.0)[0].bearings[2].stiffness,
                                2 * np.asarray(GB.bearings[2].stiffness))
+
+
+def test_plausible_ranges_lie_inside_the_bounds_and_hold_the_shipped_gearboxes():
+    """A plausible range narrows the bounds and must accept every configured gearbox."""
+    with_range = [p for p in P.REGISTRY.values() if p.plausible is not None]
+    assert len(with_range) >= 10
+    for p in with_range:
+        lo, hi = p.plausible
+        assert p.lo <= lo < hi <= p.hi, p.name
+        if isinstance(p.default, (int, float)):
+            assert p.implausible(p.default) is None, p.name
+    for f in sorted((Path(__file__).resolve().parent.parent / "calibration" / "configs").glob("*.toml")):
+        gj.load_gearbox(f)  # no implausible value

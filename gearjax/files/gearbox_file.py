@@ -125,10 +125,10 @@ DENSITY_RANGE = (100.0, 1.0e5)
 
 
 def plausibility(gearbox) -> list[str]:
-    """Why the values of `gearbox` look wrong though each is possible (empty: nothing):
-    the density each gear's mass implies against its tip circle and face width, which a
-    mass in grams, or a module or face width in the wrong unit, takes out of
-    `DENSITY_RANGE`."""
+    """Why the values of `gearbox` look wrong together though each is possible (empty:
+    nothing): the density each gear's mass implies against its tip circle and face width,
+    which a mass in grams, or a module or face width in the wrong unit, takes out of
+    `DENSITY_RANGE`. (Single values out of their plausible range: `Parameter.plausible`.)"""
     out = []
     for j, st in enumerate(gearbox.stages):
         g = st.geometry()
@@ -139,6 +139,20 @@ def plausibility(gearbox) -> list[str]:
                            f"{float(r_a) * 1e3:.4g} mm and a face width of {float(st.b) * 1e3:.4g} mm implies a density "
                            f"of {rho:.3g} kg/m^3 (steel 7850; allowed {DENSITY_RANGE[0]:g}-{DENSITY_RANGE[1]:g}): is a "
                            "unit off (grams for kg, or the module or face width)?")
+    return out
+
+
+def _implausible_values(data: dict, schema: dict) -> list[str]:
+    """`Parameter.implausible` for every value of the file that has a plausible range."""
+    out = []
+    for sec, spec in schema.items():
+        tables = [data] if sec == "" else data.get(sec, [])
+        for i, table in enumerate(tables if isinstance(tables, list) else [tables]):
+            where = "top level" if sec == "" else (f"stage {i + 1}" if sec == "stage" else sec)
+            for key, par in spec.items():
+                why = par.implausible(table.get(key)) if isinstance(table, dict) else None
+                if why:
+                    out.append(f"[{where}] {why}")
     return out
 
 
@@ -250,7 +264,7 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
     sensor = Sensor(weights, float(sec("sensor", "gain")))
     gearbox = Gearbox(stages=tuple(stages), bearings=bearings, shafts=shafts, motor=motor,
                       load_inertia=float(sec("load", "inertia_kgm2")), oil=oil, friction=friction, sensor=sensor)
-    odd = plausibility(gearbox)
+    odd = _implausible_values(data, schema) + plausibility(gearbox)
     if odd and not allow_implausible:
         raise GearboxFileError(f"{path}: implausible values: " + "; ".join(odd) + " If they are right, pass "
                                "--allow-implausible (Python: allow_implausible=True).")

@@ -148,9 +148,9 @@ def contact_forces(lam, lam_dot, DL, seg, dev, L_CD, inv_B, spur, k_l, c_mesh, l
     from the profile slopes and `b_i = f_Hb,p + f_Hb,g` the lead slopes (helical, `inv_B`
     = 1/B; a spur pair's line spans the face at u = DL, so there the lead term runs from
     -b/2 to b/2 along it, as it does on a helical pair whose B is 0, `inv_B` = 0). `L_CD`
-    is the pair `(L_CD, 1/L_CD)`. The stiffness force of a segment of length l is `k_l l mean(h(d))`, the damping force `c_mesh (lam_dot + a_i
-    s_dot) l mean(h'(d)) / L_sum` (`errors.segment_means`, closed form; `law=False`: the
-    linear law, h(d) = d). Pair arrays (n,) broadcast against segment arrays (n, 2).
+    is the pair `(L_CD, 1/L_CD)`. The stiffness force of a segment of length l is `k_l l
+    mean(h(d))`, the damping force `c_mesh (lam_dot + a_i s_dot) l mean(h'(d)) / L_sum`
+    (`errors.segment_means`, closed form; `law=False`: the linear law, h(d) = d). Pair arrays (n,) broadcast against segment arrays (n, 2).
     **Returns** `(forces, mean h'(d) of each segment, force per unit contact-line
     length)`, the second 1 in contact and 0 apart.
     """
@@ -265,8 +265,14 @@ def _error_layout(gearbox, geoms, pairs) -> ErrorLayout:
     L_CD, B = pairs(lambda j: geoms[j].L_CD), pairs(lambda j: geoms[j].B)
     return ErrorLayout(teeth=jnp.concatenate(teeth), runout=jnp.stack(runout, axis=1), L_CD=L_CD,
                        L_CP=pairs(lambda j: geoms[j].L_CP), inv_L_CD=1.0 / L_CD,
-                       inv_B=jnp.where(spur, 1.0, jnp.where(B > 0, 1.0 / jnp.where(B > 0, B, 1.0), 0.0)),
+                       inv_B=_inv_B(B, spur),
                        inv_period=1.0 / pairs(lambda j: geoms[j].p_bt * gearbox.stages[j].n_pairs))
+
+
+def _inv_B(B, spur):
+    """`1/B` for `contact_forces`: 1 on a spur stage, 0 on a helical one whose B is 0 (a
+    helix angle traced to 0), with a safe divisor so the derivative stays finite."""
+    return jnp.where(spur, 1.0, jnp.where(B > 0, 1.0 / jnp.where(B > 0, B, 1.0), 0.0))
 
 
 def eqx_tree_at_errors(stage, ep, eg):
@@ -361,7 +367,7 @@ def stage_state(model: Model, j: int, t, q, v, friction=None) -> StageState:
         r, r_dot = runout_deflection(s, model.omega_nom[ip] * t + q[ip], model.omega_nom[ig] * t + q[ig], wp, wg)
         n = s.n_pairs
         F_seg, _, _ = contact_forces(jnp.full(n, defl + r), jnp.full(n, defl_dot + r_dot), DL, both, dev,
-                                     (g.L_CD, 1.0 / g.L_CD), jnp.full(n, 1.0 if s.spur else jnp.where(g.B > 0, 1.0 / jnp.where(g.B > 0, g.B, 1.0), 0.0)), s.spur,
+                                     (g.L_CD, 1.0 / g.L_CD), jnp.full(n, _inv_B(g.B, s.spur)), s.spur,
                                      jnp.full(n, s.stiffness_density), model.c_mesh[j], l_sum, g.r_bp * wp,
                                      ms.contact_loss, ms.contact_smoothing)
         F = jnp.sum(F_seg)

@@ -218,15 +218,14 @@ def mesh_line_amplitudes(x, fs, mesh_frequency, shaft_frequency, harmonics=(1, 2
                     f"a requested mesh line lies outside [0, fs/2 = {fs / 2:.6g} Hz): fewer harmonics, or sample faster", x)
     harm = line_amplitude(x, fs, f_h, nperseg, overlap)
     side = line_amplitude(x, fs, f_s, nperseg, overlap)
+    fr = jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))
     if floor:
-        fr = jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))
         hf = noise_floor(x, fs, f_h, 0.5 * fr[:, None], nperseg=nperseg, overlap=overlap)
         sf = noise_floor(x, fs, f_s, 0.5 * fr[:, None, None, None], nperseg=nperseg, overlap=overlap)
     else:
         hf, sf = jnp.zeros_like(harm), jnp.zeros_like(side)
     n_win = x.shape[-1] if nperseg is None else nperseg
-    bins = (jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))[:, None] * jnp.asarray(sidebands, dtype=float)[None, :]
-            * (n_win / fs))
+    bins = fr[:, None] * jnp.asarray(sidebands, dtype=float)[None, :] * (n_win / fs)
     return MeshLines(harm, side, hf, sf, f_h, f_s, bins)
 
 
