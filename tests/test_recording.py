@@ -262,6 +262,11 @@ def test_spectrum_cli_errors(tmp_path, capsys):
     with pytest.raises(SystemExit, match=r"segment_s .--segment-s. = 5.0 s is not allowed: it must be > 0 and at most "
                        r"the record's length, 1 s"):
         main([*notach, "--segment-s", "5"])
+    # too short for the floor beside the lines: said in the option's terms, not nperseg's
+    for seg in ("0.0002", "0.1"):
+        with pytest.raises(SystemExit, match=rf"segment_s .--segment-s. = {seg} s is too short: .* at least about "
+                           r"8/f_r = 0.333 s at the slowest sideband shaft \(24 Hz\)"):
+            main([*notach, "--segment-s", seg])
 
 
 # ------------------------------------------------------------------ real recordings

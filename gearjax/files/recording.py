@@ -460,7 +460,19 @@ def spectrum_analysis(rec, channel, teeth, order_ratio, harmonics: int = 3, shaf
                              "give --tach-channel and --ppr, or --shaft-hz")
         f0 = float(shaft_hz)
         nper = None if segment_s is None else int(round(segment_s * rec.fs))
-        lines = mesh_line_amplitudes(x, rec.fs, teeth * ratio * f0, ratio * f0, hs, (1,), nperseg=nper)
+        try:
+            lines = mesh_line_amplitudes(x, rec.fs, teeth * ratio * f0, ratio * f0, hs, (1,), nperseg=nper)
+        except ValueError as e:
+            if segment_s is None or "nperseg" not in str(e):
+                raise
+            # the segment is too short for the noise floor (a few bins within f_r/2 of each line)
+            # or for a spectrum at all: say so in the option's own terms
+            need = 8.0 / float(np.min(ratio * f0))  # floor bins 3 bins to f_r/2 off the line: the
+            # threshold lies between 7.2/f_r and 8.4/f_r (measured at f_r = 10 and 24 Hz)
+            raise ValueError(f"{rec.source}: segment_s (--segment-s) = {segment_s} s is too short: the noise floor "
+                             f"beside each line needs frequency bins finer than about f_r/8, i.e. segments of at "
+                             f"least about 8/f_r = {need:.3g} s at the slowest sideband shaft ({float(np.min(ratio * f0)):.4g} Hz); "
+                             "or leave segment_s out to analyse the whole record") from None
         f_plot, amp = welch_spectrum(x, rec.fs, nperseg=nper)
         domain = "time"
     return lines, teeth * ratio * f0, ratio * f0, (np.asarray(f_plot), np.asarray(amp)), domain
