@@ -131,12 +131,7 @@ class Settings:
     sidebands: int = 1
 
     def __post_init__(self):  # checked when made, before a sweep or a fit starts
-        V.positive("Settings.duration", self.duration, "s")
-        V.in_range("Settings.settle", self.settle, 0.0, 1e4, "s")
-        V.positive("Settings.dt", self.dt, "s")
-        if self.dt > 1e-3:
-            raise ValueError(f"Settings.dt = {self.dt} s is far too large for mesh dynamics (modes up to ~20 kHz); use "
-                             "dt <= 1e-5 s (default 5e-6 s)")
+        _check_times(self.duration, self.settle, self.dt, "Settings.")
         for name, lo in (("harmonics", 1), ("sidebands", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -190,14 +185,21 @@ def frequencies(gearbox: Gearbox, speed):
     return jnp.stack([s1.z_p * fr1, s2.z_p * fr2]), jnp.stack([fr1, fr2, fr3])
 
 
+def _check_times(duration, settle, dt, prefix=""):
+    """The analysed duration, the settling time and the step (s), as `simulate` and
+    `Settings` take them; `prefix` names the owner in the message."""
+    V.positive(f"{prefix}duration", duration, "s")
+    V.in_range(f"{prefix}settle", settle, 0.0, 1e4, "s")
+    V.positive(f"{prefix}dt", dt, "s")
+    if dt > 1e-3:
+        raise ValueError(f"{prefix}dt = {dt} s is far too large for mesh dynamics (modes up to ~20 kHz); use dt <= 1e-5 s "
+                         "(default 5e-6 s)")
+
+
 def _check_options(duration, settle, dt, fs, solver, max_steps):
     if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
         raise ValueError(f"max_steps = {max_steps!r}: must be a positive integer")
-    V.positive("duration", duration, "s")
-    V.in_range("settle", settle, 0.0, 1e4, "s")
-    V.positive("dt", dt, "s")
-    if dt > 1e-3:
-        raise ValueError(f"dt = {dt} s is far too large for mesh dynamics (modes up to ~20 kHz); use dt <= 1e-5 s (default 5e-6 s)")
+    _check_times(duration, settle, dt)
     V.positive("fs", fs, "Hz")
     if fs * dt > 1.0 + 1e-9:
         raise ValueError(f"fs = {fs} Hz samples faster than the step dt = {dt} s; use fs <= 1/dt = {1 / dt:.6g} Hz")
