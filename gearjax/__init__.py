@@ -87,6 +87,7 @@ from .workflows.calibrate import Result as Result  # noqa: E402
 from .workflows.calibrate import fit as fit  # noqa: E402
 from .workflows.calibrate import information as information  # noqa: E402
 from .workflows.runtime import pin_workers as pin_workers  # noqa: E402
+from .workflows.runtime import use_compilation_cache as use_compilation_cache  # noqa: E402
 from .workflows.runtime import use_cpu_cores as use_cpu_cores  # noqa: E402
 from .workflows.sweep import SweepError as SweepError  # noqa: E402
 from .workflows.sweep import sweep as sweep  # noqa: E402  (the function; the module is gearjax.workflows.sweep in sys.modules)

@@ -364,6 +364,11 @@ def cmd_sweep_plot(args):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="gearjax", description="Differentiable two-stage helical gearbox vibration model")
+    parser.add_argument("--no-compile-cache", action="store_true",
+                        help="compile afresh and store nothing (default: compiled programs are kept in the user's "
+                        "cache folder, gearjax.workflows.runtime.default_cache_dir, so a second run with the same "
+                        "shapes starts fast; the environment variable GEARJAX_COMPILE_CACHE=0 does the same, "
+                        "GEARJAX_COMPILE_CACHE=FOLDER moves the cache)")
     sub = parser.add_subparsers(dest="command", required=True)
     gearbox = argparse.ArgumentParser(add_help=False)
     gearbox.add_argument("--config", help="gearbox TOML file (default: the embedded thesis gearbox)")
@@ -480,6 +485,13 @@ def main(argv=None):
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_spectrum)
     args = parser.parse_args(argv)
+    if not args.no_compile_cache:
+        from .workflows.runtime import use_compilation_cache
+
+        try:
+            use_compilation_cache()
+        except OSError as e:
+            parser.error(str(e))
     if getattr(args, "cores", None) is not None:
         from .workflows.runtime import use_cpu_cores
 
@@ -490,5 +502,29 @@ def main(argv=None):
     args.func(args)
 
 
-if __name__ == "__main__":
+def run():
+    """The `gearjax` console command: `main` in a process of its own.
+
+    diffrax checks the save times of every run with `eqx.error_if`, a host callback at run
+    time, and JAX stores no program holding one in the persistent compilation cache. The
+    command decides those checks before it runs (its inputs are concrete; it reads
+    failures from `Response.status`), so for its own process it sets equinox's runtime
+    checks to return NaN instead of calling back (`EQX_ON_ERROR=nan`, the setting diffrax's
+    maintainer gives for caching, patrick-kidger/diffrax#664), unless `EQX_ON_ERROR` is set
+    or the cache is off. `main` called from Python leaves equinox as it is.
+    """
+    import os
+
+    off = os.environ.get("GEARJAX_COMPILE_CACHE", "").strip().lower() in ("0", "off", "false", "no")
+    if "EQX_ON_ERROR" not in os.environ and not off and "--no-compile-cache" not in sys.argv:
+        try:
+            import equinox._errors as eqx_errors  # read at each check's trace; the variable is read at import
+
+            eqx_errors.EQX_ON_ERROR = "nan"
+        except (ImportError, AttributeError):  # pragma: no cover - equinox moved it: runs stay correct, uncached
+            pass
     main()
+
+
+if __name__ == "__main__":
+    run()

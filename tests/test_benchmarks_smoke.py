@@ -113,3 +113,12 @@ def test_harmonics_vs_scipy_quick(tmp_path):
     assert abs(rows[("numpy", "RK4 dt=5us")]["error"] - rows[("gearjax", "RK4 dt=5us")]["error"]) < 1e-6
     assert all(r["x_gearjax_equal_accuracy"] > 0 for r in out["rows"])
     assert np.all(np.asarray(out["reference_harmonics"]) > 0)
+
+
+@pytest.mark.slow
+def test_cli_startup_quick(tmp_path):
+    out = tmp_path / "c.json"
+    load("cli_startup").main(["--quick", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert set(res["runs_s"]) == {"cached first", "cached second"}
+    assert len(res["second_over_first"]) == 1 and res["second_over_first"][0] > 0

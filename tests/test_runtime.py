@@ -48,3 +48,58 @@ def test_import_starts_no_runtime_and_use_cpu_cores_pins_a_fresh_process():
     assert r.returncode == 0, r.stderr
     cores, now = json.loads(r.stdout.strip().splitlines()[-1])
     assert len(cores) == 1 and now == cores
+
+
+def test_use_compilation_cache_folder_and_switches(tmp_path, monkeypatch):
+    """The cache folder: made where asked, from GEARJAX_COMPILE_CACHE, off by it, and an
+    error naming the folder when it cannot be made. The test process's own cache folder is
+    restored afterwards."""
+    import jax
+
+    from gearjax.workflows import runtime
+
+    before = (jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)
+    try:
+        got = gj.use_compilation_cache(tmp_path / "a" / "b")
+        assert got == str(tmp_path / "a" / "b") and os.path.isdir(got)
+        assert jax.config.jax_compilation_cache_dir == got
+        monkeypatch.setenv("GEARJAX_COMPILE_CACHE", str(tmp_path / "env"))
+        assert gj.use_compilation_cache() == str(tmp_path / "env")
+        for off in ("0", "off", "False", " no "):
+            monkeypatch.setenv("GEARJAX_COMPILE_CACHE", off)
+            assert gj.use_compilation_cache() is None
+        monkeypatch.delenv("GEARJAX_COMPILE_CACHE")
+        monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+        assert runtime.default_cache_dir().startswith(str(tmp_path / "xdg"))
+        (tmp_path / "file").write_text("")
+        with pytest.raises(OSError, match=r"compilation cache folder .*file.* cannot be created.*GEARJAX_COMPILE_CACHE"):
+            gj.use_compilation_cache(tmp_path / "file" / "sub")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before[0])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", before[1])
+
+
+@pytest.mark.slow
+def test_cli_stores_its_programs_in_the_compilation_cache(tmp_path):
+    """`gearjax simulate` (with its progress bar) in a fresh process leaves its compiled
+    programs in the cache folder, the run's main program among them (diffrax's host
+    callbacks would keep it out, `gearjax.cli.run`); a second process finds them and prints
+    the same numbers; --no-compile-cache stores nothing."""
+    cache = tmp_path / "cache"
+    env = {**os.environ, "GEARJAX_COMPILE_CACHE": str(cache)}
+    env.pop("EQX_ON_ERROR", None)
+    cmd = [sys.executable, "-m", "gearjax.cli", "simulate", "--duration", "0.02", "--settle", "0.0", "--json"]
+    first = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    names = os.listdir(cache)
+    assert any(n.startswith("jit__advance-") for n in names), names
+    assert any(n.startswith("jit__setup-") for n in names) and any(n.startswith("jit__finish-") for n in names)
+    second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert second.returncode == 0, second.stderr
+    assert json.loads(second.stdout) == json.loads(first.stdout)
+    off = tmp_path / "off"
+    r = subprocess.run([sys.executable, "-m", "gearjax.cli", "--no-compile-cache", "simulate", "--duration", "0.02",
+                        "--settle", "0.0", "--no-progress"], env={**env, "GEARJAX_COMPILE_CACHE": str(off)},
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert not off.exists()

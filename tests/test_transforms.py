@@ -84,3 +84,27 @@ def test_vmap_over_wear_equals_loop(thesis):
     np.testing.assert_allclose(np.asarray(batched), np.asarray(looped), rtol=1e-9)
     # wear changes the response
     assert float(jnp.max(jnp.abs(batched[0] - batched[2]))) > 1e-3 * float(jnp.max(batched[0]))
+
+
+@pytest.mark.parametrize("kw", [dict(duration=0.004, settle=0.0021, dt=5e-6),  # fs = 1/(4 dt), settle off the grid
+                                dict(duration=0.0041, settle=0.0013, dt=4.3e-6, fs=13000.0)])  # samples between steps
+def test_simulate_in_pieces_equals_one_run(thesis, kw):
+    """`simulate(progress=True)` runs in pieces (one call each, for a progress bar without
+    host callbacks): the same steps at the same times, so the same response to rounding;
+    25 pieces here, with uneven step counts and samples that fall on and between piece ends."""
+    from gearjax.model import simulate as S
+
+    gb, op = thesis
+    one = gj.simulate(gb, op, **kw)
+    fs = kw.get("fs", 1.0 / (4.0 * kw["dt"]))
+    n_out = int(round(kw["duration"] * fs))
+    pieces = S._simulate_pieces(gb, op, jnp.zeros(37), n_out=n_out, fs=fs, settle=kw["settle"], dt=kw["dt"],
+                                init="loaded", form="fused", pieces=25)
+    assert int(pieces.status) == 0 and pieces.sensor.shape == one.sensor.shape
+    np.testing.assert_array_equal(np.asarray(pieces.t), np.asarray(one.t))
+    np.testing.assert_allclose(np.asarray(pieces.q), np.asarray(one.q), rtol=0, atol=1e-15)
+    scale = float(np.max(np.abs(np.asarray(one.sensor))))
+    np.testing.assert_allclose(np.asarray(pieces.sensor), np.asarray(one.sensor), rtol=0, atol=1e-9 * scale)
+    # the public switch takes that path, and reports a failure as the one run does
+    with pytest.raises(gj.SimulationError, match="max_steps"):
+        gj.simulate(gb, op, **kw, max_steps=10, progress=True)

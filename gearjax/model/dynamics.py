@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -610,7 +611,12 @@ def vector_field_by_stage(t, y, model: Model):
     return jnp.concatenate([v, acc, (-v[0])[None]])
 
 
-FORMS = {"fused": (vector_field, generalized_forces), "by_stage": (vector_field_by_stage, generalized_forces_by_stage)}
+# The vector fields as jitted functions: a solver calls them several times per step (RK4 four
+# times), and the trace of each call is then one cached trace instead of one per call, which
+# halves the time to trace `simulate` (benchmarks/README.md, "Start-up"); XLA inlines the
+# calls, so the compiled step is the same
+FORMS = {"fused": (eqx.filter_jit(vector_field), generalized_forces),
+         "by_stage": (eqx.filter_jit(vector_field_by_stage), generalized_forces_by_stage)}
 
 
 def total_energy(model: Model, t, y):

@@ -243,6 +243,13 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     max_steps (under `jit`/`vmap` through `eqx.error_if`), otherwise report it in
     `Response.status` and return zeros for the state, accelerations and sensor signal.
 
+    `progress=True` shows a progress bar (tqdm, extra `[cli]`). With fixed RK4 steps and
+    concrete inputs the run is then made in 50 pieces, one compiled call each, with the
+    same steps at the same times as one call (the same numbers to rounding,
+    tests/test_transforms.py), so the bar needs no host callback and the programs can be
+    kept in the persistent compilation cache (`gj.use_compilation_cache`); otherwise
+    diffrax's progress meter is used.
+
     Durations, `dt`, `fs` and `solver` fix array shapes and are static: changing them
     recompiles. Everything in `gearbox` and `op` that is a float can be traced
     (differentiated, vmapped) without recompiling.
@@ -275,9 +282,15 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         y0_offset = jnp.zeros(N_STATE)
     elif V.is_concrete(y0_offset) and np.shape(y0_offset) != (N_STATE,):
         raise ValueError(f"y0_offset has shape {np.shape(y0_offset)}; it needs shape ({N_STATE},): q (18), v (18), speed-error integral (1)")
-    resp = _simulate(gearbox, op, jnp.asarray(y0_offset, dtype=float), n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
-                     solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
-                     progress=solver_progress_meter(progress), init=init, adjoint=adjoint, form=form)
+    y0_offset = jnp.asarray(y0_offset, dtype=float)
+    if progress and solver == "rk4" and not adaptive and n_steps <= max_steps and V.is_concrete(gearbox, op, y0_offset):
+        # in pieces, with a progress bar that needs no host callback (`_simulate_pieces`)
+        resp = _simulate_pieces(gearbox, op, y0_offset, n_out=n_out, fs=float(fs), settle=float(settle),
+                                dt=float(dt), init=init, form=form)
+    else:
+        resp = _simulate(gearbox, op, y0_offset, n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
+                         solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
+                         progress=solver_progress_meter(progress), init=init, adjoint=adjoint, form=form)
     if throw:
         if V.is_concrete(resp.status):
             code = Status(int(resp.status))
@@ -294,15 +307,27 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     return resp
 
 
-@eqx.filter_jit
-def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress,
-              init="loaded", adjoint="auto", form="fused"):
+def _setup(gearbox, op, y0_offset, init):
+    """The model and its initial state (37,)."""
     model = build_model(gearbox, op)
     if init == "loaded":
         y0 = initial_state(model) + y0_offset
     else:
         y0 = jnp.concatenate([static_equilibrium(model), jnp.zeros(N_DOF + 1)]) + y0_offset
-    ts = settle + jnp.arange(n_out) / fs
+    return model, y0
+
+
+def _saved_times(n_out, fs, settle):
+    # NumPy constants (static arguments), so diffrax's check that they increase is decided at
+    # trace time where it can be
+    return settle + np.arange(n_out) / fs
+
+
+@eqx.filter_jit
+def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress,
+              init="loaded", adjoint="auto", form="fused"):
+    model, y0 = _setup(gearbox, op, y0_offset, init)
+    ts = _saved_times(n_out, fs, settle)
     t1 = settle + n_out / fs
     vector_field = FORMS[form][0]
     term = diffrax.ODETerm(vector_field)
@@ -314,13 +339,19 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
         throw=False, progress_meter=progress,
         adjoint=diffrax.ForwardMode() if adjoint == "forward" else diffrax.RecursiveCheckpointAdjoint(),
     )
-    ys = sol.ys
     max_steps_hit = sol.result == diffrax.RESULTS.max_steps_reached
+    failed = (sol.result != diffrax.RESULTS.successful) & ~max_steps_hit
+    return _finish(gearbox, op, model, ts, sol.ys, max_steps_hit, failed, dt=dt, fs=fs, solver=solver,
+                   adaptive=adaptive, form=form)
+
+
+def _finish(gearbox, op, model, ts, ys, max_steps_hit, failed, *, dt, fs, solver, adaptive, form):
+    """The `Response` from the saved states `ys` at `ts`: status, accelerations, sensor."""
     q, v = ys[:, :N_DOF], ys[:, N_DOF:2 * N_DOF]
     # a finite but runaway state is also divergence: translations beyond 1 mm or
     # rotations beyond 10 rad from the nominal rotation are not gear vibration
     bad = (~jnp.all(jnp.isfinite(ys))) | (jnp.max(jnp.abs(q[:, 6:])) > 1e-3) | (jnp.max(jnp.abs(q[:, :6])) > 10.0)
-    bad = bad | ((sol.result != diffrax.RESULTS.successful) & ~max_steps_hit)
+    bad = bad | failed
     if not adaptive and solver == "rk4":  # a step beyond RK4's stability limit, 2 sqrt(2) on the imaginary axis, with 8 %
         # for the stiffness ripple: the contact law can hold such a run bounded, so test it directly
         w_max = jax.lax.stop_gradient(max_natural_frequency(model))
@@ -345,8 +376,78 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     sensor = jnp.where(ok, gearbox.sensor.gain * acc @ gearbox.sensor.weights, 0.0)
     angle = model.omega_nom[None, :] * ts[:, None] + q[:, :6]
     f_mesh, f_shaft = frequencies(gearbox, op.speed)
-    return Response(t=ts, q=q, v=v, acceleration=acc, shaft_angle=angle, sensor=sensor,
+    return Response(t=jnp.asarray(ts), q=q, v=v, acceleration=acc, shaft_angle=angle, sensor=sensor,
                     mesh_frequency=f_mesh, shaft_frequency=f_shaft, status=status, fs=fs)
+
+
+# The same run in pieces, for a progress bar without host callbacks: `simulate(progress=True)`
+# on concrete inputs with fixed RK4 steps. Each piece is one call of one compiled program
+# (`_advance`), so the bar moves between calls and every program can go to the persistent
+# compilation cache (`gearjax.workflows.runtime.use_compilation_cache`), which never stores
+# a program holding a host callback such as diffrax's progress meter.
+PIECES = 50  # pieces of a run with a progress bar (2 % each)
+
+_setup_jit = eqx.filter_jit(_setup)
+
+
+@eqx.filter_jit
+def _advance(model, y, t0, t1, dt0, ts, *, form, max_steps):
+    """RK4 steps from `t0` to `t1` (s, traced) from state `y`, ceil((t1 - t0)/dt0) of them
+    of equal size after a first of `dt0` (diffrax's `ConstantStepSize`), saving at `ts` (fixed
+    length, inside [t0, t1]); returns (states at ts, state at t1, max_steps reached, other
+    failure)."""
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(FORMS[form][0]), RK4Unrolled(), t0=t0, t1=t1, dt0=dt0, y0=y, args=model,
+        saveat=diffrax.SaveAt(ts=ts, t1=True), stepsize_controller=diffrax.ConstantStepSize(), max_steps=max_steps,
+        throw=False)
+    hit = sol.result == diffrax.RESULTS.max_steps_reached
+    return sol.ys[:-1], sol.ys[-1], hit, (sol.result != diffrax.RESULTS.successful) & ~hit
+
+
+_finish_jit = eqx.filter_jit(_finish)
+
+
+def _simulate_pieces(gearbox, op, y0_offset, *, n_out, fs, settle, dt, init, form, pieces=PIECES):
+    """`_simulate` with `solver="rk4"`, fixed steps, in `pieces` calls with a progress bar:
+    the same steps at the same times, so the same numbers to rounding
+    (tests/test_simulate.py)."""
+    from .._progress import progress_bar
+
+    model, y0 = _setup_jit(gearbox, op, y0_offset, init)
+    ts = _saved_times(n_out, fs, settle)
+    t1 = settle + n_out / fs
+    # diffrax's fixed steps of the whole run: ceil(t1/dt) steps of t1/N (`ConstantStepSize`);
+    # each piece takes its share of them, with a first step 1e-12 longer than the others so
+    # that diffrax's count ceil(span/dt0) is the intended one despite rounding (one step
+    # more would shorten them all, a different integration)
+    n_steps = int(np.ceil(t1 / np.nextafter(dt, np.inf)))
+    pieces = max(1, min(int(pieces), n_steps))
+    bounds = [k * n_steps // pieces for k in range(pieces + 1)]  # step counts at the piece ends
+    t_ends = [t1 * b / n_steps for b in bounds[:-1]] + [t1]
+    idx = np.searchsorted(ts, t_ends[1:-1], side="left")
+    groups = np.split(np.arange(n_out), idx)  # the samples with t_k <= t < t_(k+1) (the last: <= t1)
+    width = max(max(len(g) for g in groups), 1)
+    steps_budget = max(b - a for a, b in zip(bounds, bounds[1:])) + 2  # `simulate` checked the total against max_steps
+    bar = progress_bar(True, total=n_steps, desc="simulate (steps)")
+    out, y, hit, failed = [], y0, False, False
+    try:
+        for k in range(pieces):
+            g = groups[k]
+            n_k = bounds[k + 1] - bounds[k]
+            dt0 = (t_ends[k + 1] - t_ends[k]) / n_k * (1.0 + 1e-12)
+            # pad to one length with the piece's end time, so one program serves every piece;
+            # the times as arrays: as Python floats filter_jit would make them static and recompile
+            tk = np.concatenate([ts[g], np.full(width - len(g), t_ends[k + 1])])
+            ys_k, y, h, f = _advance(model, y, *(jnp.asarray(x) for x in (t_ends[k], t_ends[k + 1], dt0, tk)),
+                                     form=form, max_steps=steps_budget)
+            out.append(ys_k[:len(g)])
+            hit, failed = hit | bool(h), failed | bool(f)
+            bar.update(n_k)
+    finally:
+        bar.close()
+    ys = jnp.concatenate(out)
+    return _finish_jit(gearbox, op, model, ts, ys, jnp.asarray(hit), jnp.asarray(failed), dt=dt, fs=fs,
+                       solver="rk4", adaptive=False, form=form)
 
 
 def contact_summary(gearbox: Gearbox, op: OperatingPoint, response: Response, threshold: float = 0.999) -> dict:

@@ -1,4 +1,4 @@
-"""How many CPU cores XLA:CPU runs this process on.
+"""How many CPU cores XLA:CPU runs this process on, and the persistent compilation cache.
 
 XLA:CPU sizes its thread pool from the cores the process may run on (its CPU affinity)
 when JAX's CPU runtime starts, at the first JAX computation. With two or more threads it
@@ -6,13 +6,16 @@ runs independent kernels at once; whether one core or two is faster for a given 
 measured in benchmarks/README.md ("Threads"). The CPU affinity is the way JAX's maintainers
 give to limit its threads (jax-ml/jax#1539): `taskset -c 0 python ...` from the shell, or
 `use_cpu_cores` below from Python, before any JAX computation.
+
+`use_compilation_cache` stores compiled programs on disk, so a second process with the
+same shapes (a second `gearjax simulate`) does not compile again.
 """
 
 from __future__ import annotations
 
 import os
 
-__all__ = ["use_cpu_cores", "pin_workers"]
+__all__ = ["use_cpu_cores", "pin_workers", "use_compilation_cache", "default_cache_dir"]
 
 
 def _runtime_started() -> bool:
@@ -109,3 +112,51 @@ def pin_workers(client) -> dict:
                            "pools keep their size; restart them (client.restart()) and call pin_workers before "
                            "warm_up or sweep")
     return out
+
+
+CACHE_ENV = "GEARJAX_COMPILE_CACHE"  # "0"/"off"/"false"/"no": no cache; a path: the cache folder
+
+
+def default_cache_dir() -> str:
+    """The folder of gearjax's persistent compilation cache: the user's cache directory by
+    the platform's convention (`platformdirs.user_cache_dir`: `$XDG_CACHE_HOME/gearjax` or
+    `~/.cache/gearjax` on Linux, `~/Library/Caches/gearjax` on macOS,
+    `%LOCALAPPDATA%\\gearjax\\Cache` on Windows), subfolder `jax`."""
+    import platformdirs
+
+    return os.path.join(platformdirs.user_cache_dir("gearjax", appauthor=False), "jax")
+
+
+def use_compilation_cache(path: str | os.PathLike | None = None) -> str | None:
+    """Keep the programs XLA compiles in a persistent cache on disk, so that a later process
+    with the same shapes loads them instead of compiling again (JAX's persistent
+    compilation cache). The command line calls it at start; call it from Python before
+    the first simulation to get the same.
+
+    **Arguments:** `path`: the cache folder (default: `$GEARJAX_COMPILE_CACHE` when it
+    names a folder, else `default_cache_dir()`). The environment variable
+    `GEARJAX_COMPILE_CACHE=0` (or `off`, `false`, `no`) turns the cache off; an explicit
+    `path` overrides it. **Returns:** the folder used, or None when the cache is off.
+    **Raises:** `OSError` naming the folder when it cannot be created.
+
+    Programs that compile in under 0.5 s are not stored (JAX's
+    `jax_persistent_cache_min_compile_time_secs`). The cache holds only compiled programs,
+    keyed by the program, the JAX version and the device, so it never returns another
+    model's result; deleting the folder is always safe.
+    """
+    import jax
+
+    if path is None:
+        env = os.environ.get(CACHE_ENV, "").strip()
+        if env.lower() in ("0", "off", "false", "no"):
+            return None
+        path = env or default_cache_dir()
+    path = os.path.abspath(os.path.expanduser(os.fspath(path)))
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        raise OSError(f"compilation cache folder {path!r} cannot be created ({e.strerror}); set {CACHE_ENV} to "
+                      f"another folder, or to 0 to run without the cache") from e
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    return path

@@ -1,0 +1,68 @@
+"""Start-up of the command line: wall time of `gearjax simulate` in fresh processes, first
+and second run against one empty compilation-cache folder, and the same two runs with the
+cache off (`--no-compile-cache`), interleaved.
+
+    python benchmarks/cli_startup.py [--rounds 2] [--duration 1.0] [--settle 0.3] [--quick] [--json OUT]
+
+Each run is a new interpreter (`python -m gearjax.cli simulate ...`, progress bar on, as a
+user runs it); a round makes a new cache folder, so its first run compiles and its second
+finds the programs. Reported: best and worst of the rounds, and the second run over the
+first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def run(args, env) -> float:
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "gearjax.cli", *args], env=env, capture_output=True, text=True)
+    dt = time.perf_counter() - t
+    if r.returncode != 0:
+        raise RuntimeError(f"gearjax {' '.join(args)} failed:\n{r.stderr[-2000:]}")
+    return dt
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--duration", type=float, default=1.0)
+    ap.add_argument("--settle", type=float, default=0.3)
+    ap.add_argument("--quick", action="store_true", help="one round of a 0.01 s run, cache on only (smoke test)")
+    ap.add_argument("--json", help="write the results to this file")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.rounds, a.duration, a.settle = 1, 0.01, 0.0
+    sim = ["simulate", "--duration", str(a.duration), "--settle", str(a.settle)]
+    rows = {"cached first": [], "cached second": [], "no cache first": [], "no cache second": []}
+    base = {k: v for k, v in os.environ.items() if k not in ("EQX_ON_ERROR", "GEARJAX_COMPILE_CACHE")}
+    for _ in range(a.rounds):
+        with tempfile.TemporaryDirectory() as d:
+            env = {**base, "GEARJAX_COMPILE_CACHE": os.path.join(d, "cache")}
+            rows["cached first"].append(run(sim, env))
+            rows["cached second"].append(run(sim, env))
+            if not a.quick:
+                rows["no cache first"].append(run(["--no-compile-cache", *sim], env))
+                rows["no cache second"].append(run(["--no-compile-cache", *sim], env))
+    rows = {k: v for k, v in rows.items() if v}
+    ratio = [s / f for f, s in zip(rows["cached first"], rows["cached second"])]
+    print(f"gearjax simulate, {a.settle:g} s + {a.duration:g} s, {a.rounds} round(s), wall s (best / worst):")
+    for k, v in rows.items():
+        print(f"  {k:16s} {min(v):6.2f} / {max(v):6.2f}")
+    print(f"  second / first with the cache: {min(ratio):.2f}-{max(ratio):.2f}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"machine": platform.machine(), "cpus": os.cpu_count(), "duration": a.duration,
+                       "settle": a.settle, "runs_s": rows, "second_over_first": ratio}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
