@@ -506,17 +506,20 @@ def run():
     """The `gearjax` console command: `main` in a process of its own.
 
     diffrax checks the save times of every run with `eqx.error_if`, a host callback at run
-    time, and JAX stores no program holding one in the persistent compilation cache. The
-    command decides those checks before it runs (its inputs are concrete; it reads
+    time, and JAX stores no program holding one in the persistent compilation cache.
+    `gearjax simulate` decides every check before it runs (its inputs are concrete; it reads
     failures from `Response.status`), so for its own process it sets equinox's runtime
     checks to return NaN instead of calling back (`EQX_ON_ERROR=nan`, the setting diffrax's
     maintainer gives for caching, patrick-kidger/diffrax#664), unless `EQX_ON_ERROR` is set
-    or the cache is off. `main` called from Python leaves equinox as it is.
+    or the cache is off. The other commands keep equinox's checks (a sweep or a fit traces
+    its gearboxes, and a traced check must still raise), so their programs that hold one
+    are compiled afresh. `main` called from Python leaves equinox as it is.
     """
     import os
 
     off = os.environ.get("GEARJAX_COMPILE_CACHE", "").strip().lower() in ("0", "off", "false", "no")
-    if "EQX_ON_ERROR" not in os.environ and not off and "--no-compile-cache" not in sys.argv:
+    command = next((a for a in sys.argv[1:] if not a.startswith("-")), None)
+    if command == "simulate" and "EQX_ON_ERROR" not in os.environ and not off and "--no-compile-cache" not in sys.argv:
         try:
             import equinox._errors as eqx_errors  # read at each check's trace; the variable is read at import
 

@@ -9,6 +9,8 @@ jax.config.update("jax_enable_x64", True)
 _cache = Path(os.environ.get("GEARJAX_JAX_CACHE", Path(__file__).resolve().parent.parent / ".jax_cache"))
 jax.config.update("jax_compilation_cache_dir", str(_cache))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+# the command line, called in-process by the tests, uses the same folder, not the user's
+os.environ.setdefault("GEARJAX_COMPILE_CACHE", str(_cache))
 
 import pytest  # noqa: E402
 
