@@ -122,3 +122,12 @@ def test_cli_startup_quick(tmp_path):
     res = json.loads(out.read_text())
     assert set(res["runs_s"]) == {"cached first", "cached second"}
     assert len(res["second_over_first"]) == 1 and res["second_over_first"][0] > 0
+
+
+@pytest.mark.slow
+def test_friction_accuracy_quick(tmp_path):
+    out = load("friction_accuracy").main(["--quick", "--json", str(tmp_path / "fa.json")])
+    assert [r["method"] for r in out["instantaneous"]][:2] == ["NumPy reference, 64 Gauss points", "gauss 2"]
+    assert all(np.all(np.isfinite(r["F_f"])) for r in out["instantaneous"])
+    assert {r["method"] for r in out["harmonics"]} == {"gauss 4", "nodes 8"}
+    assert all(r["us_per_rk4_step"] > 0 for r in out["speed"])

@@ -287,6 +287,11 @@ def _fused_cases(gb):
     }
     for mode in ("rectangular", "triangular", "slice"):
         cases[f"breakage_{mode}"] = gj.with_breakage(gb, gj.ToothBreakage(0.4, mode, "pinion", 2), stage=1)
+    # the friction integral per stage (`n_nodes`) on the same boxes
+    nodes = {"ehl": gj.XuKahramanEHL(n_nodes=10), "constant": gj.ConstantFriction(mu=0.05, n_nodes=10)}
+    for name in ("ehl", "constant", "wear", "breakage_gear_stage2", "spur_stage1", "spur_both", "breakage_slice"):
+        fr = nodes["constant" if name == "constant" else "ehl"]
+        cases[f"{name}_nodes"] = eqx.tree_at(lambda g: g.friction, cases[name], fr)
     return cases
 
 

@@ -289,3 +289,91 @@ def test_friction_power_is_dissipative(thesis, model):
     lin = build_model(eqx.tree_at(lambda g: g.mesh_stiffness, gb, gj.ContactLineStiffness(contact_loss=False)), op)
     st = stage_state(lin, 0, 0.0, jnp.asarray(-q0), jnp.zeros(18), model)
     assert float(st.force) < 0 and float(st.friction_power) == 0.0
+
+
+def test_chebyshev_rule_interpolates_and_integrates():
+    """The rule behind `n_nodes`: values at the nodes -> the series of the interpolant and of
+    its antiderivative from -1 (checked on exp, whose interpolation error at 10 nodes is
+    below 1e-9), and Clenshaw's sum equal to NumPy's `chebval`."""
+    from gearjax.model.friction import chebyshev_rule, clenshaw
+
+    x, V, M = chebyshev_rule(10)
+    xs = np.linspace(-1, 1, 7)
+    c, b = V @ np.exp(x), M @ np.exp(x)
+    assert np.max(np.abs(np.polynomial.chebyshev.chebval(xs, c) - np.exp(xs))) < 1e-9
+    assert np.max(np.abs(np.polynomial.chebyshev.chebval(xs, b) - (np.exp(xs) - np.exp(-1.0)))) < 1e-9
+    np.testing.assert_allclose(np.asarray(clenshaw(jnp.asarray(b), jnp.asarray(xs))),
+                               np.polynomial.chebyshev.chebval(xs, b), rtol=1e-14, atol=1e-15)
+    for bad in (1, 0, 2.5):
+        with pytest.raises(ValueError, match="n_nodes"):
+            chebyshev_rule(bad)
+    for bad in (1, -2, 3.0, True):
+        with pytest.raises(ValueError, match=r"XuKahramanEHL.n_nodes = .* must be 0 .* or an integer >= 2"):
+            gj.XuKahramanEHL(n_nodes=bad)
+
+
+@pytest.fixture(scope="module")
+def trajectory_states(thesis):
+    """120 states of the thesis gearbox after 5 ms, 50 kHz."""
+    gb, op = thesis
+    r = gj.simulate(gb, op, duration=0.0024, settle=0.005)
+    return r.t, r.q, r.v
+
+
+def _stage_loads(gb, op, fr, t, q, v):
+    m = build_model(eqx.tree_at(lambda g: g.friction, gb, fr), op)
+
+    def one(t, q, v):
+        s = [stage_state(m, j, t, q, v) for j in range(2)]
+        return jnp.stack([jnp.stack([x.friction_force, x.friction_torque_p]) for x in s])  # (2 stages, 2)
+
+    return np.asarray(jax.jit(jax.vmap(one))(t, q, v))
+
+
+@pytest.mark.parametrize("wear", [0.0, 2.5e-4])
+def test_friction_integral_per_stage_converges_to_the_gauss_rule(thesis, trajectory_states, wear):
+    """The friction force and pinion torque of both stages with the integrand evaluated once
+    per stage (`n_nodes`), against 32 Gauss points per contact segment, as a share of the
+    largest value of the stage over the states: 12 nodes within 0.5 % (measured 0.27 %, the
+    stage-2 force), 32 nodes within 0.05 % (measured 0.038 %); 4 Gauss points per segment
+    miss 0.5 % (measured 3.0 %): benchmarks/friction_accuracy.py has the whole ladder."""
+    gb, op = thesis
+    gb = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, wear)
+    t, q, v = trajectory_states
+    ref = _stage_loads(gb, op, gj.XuKahramanEHL(n_gauss=32), t, q, v)
+    scale = np.max(np.abs(ref), axis=0)
+
+    def err(fr):
+        return np.max(np.abs(_stage_loads(gb, op, fr, t, q, v) - ref), axis=0) / scale
+
+    assert np.max(err(gj.XuKahramanEHL(n_nodes=12))) < 5e-3
+    assert np.max(err(gj.XuKahramanEHL(n_nodes=32))) < 5e-4
+    assert np.max(err(gj.XuKahramanEHL(n_gauss=4))) > 5e-3  # the default Gauss rule is the coarser one
+
+
+def test_friction_integral_per_stage_derivatives_equal_finite_differences(thesis):
+    """`n_nodes` has no derivative rule of its own: JAX's derivative of the stage friction
+    force in the oil temperature (through the viscosity), a mesh translation (through the
+    load per length and the Hertz pressure) and a rotation (through the segment ends),
+    under `grad` and `jacfwd`, against central differences; each derivative is non-zero."""
+    gb, op = thesis
+    g = eqx.tree_at(lambda g: g.friction, gb, gj.XuKahramanEHL(n_nodes=12))
+    m = build_model(g, op)
+    q0 = np.asarray(static_equilibrium(m))
+
+    def ff(theta):
+        mm = build_model(g, eqx.tree_at(lambda o: o.oil_temperature, op, theta[0]))
+        q = jnp.asarray(q0).at[7].add(theta[1]).at[1].add(theta[2])  # pinion 1: y translation, rotation
+        return sum(stage_state(mm, j, 0.0123, q, jnp.zeros(18)).friction_force for j in range(2))
+
+    x = jnp.array([float(op.oil_temperature), 0.0, 1e-3])
+    gr = np.asarray(jax.jit(jax.grad(ff))(x))
+    jf = np.asarray(jax.jit(jax.jacfwd(ff))(x))
+    assert np.all(np.abs(gr) > 0)
+    f = jax.jit(ff)
+    for i, h in enumerate((1e-3, 1e-9, 1e-7)):
+        e = np.zeros(3)
+        e[i] = h
+        fd = (float(f(x + e)) - float(f(x - e))) / (2 * h)
+        assert gr[i] == pytest.approx(fd, rel=1e-5), i
+        assert jf[i] == pytest.approx(gr[i], rel=1e-12), i

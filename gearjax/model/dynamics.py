@@ -542,15 +542,44 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None, share: bool 
     else:
         w = _max(F * L.inv_cos_bb, 0.0) * reciprocal(_max(l_sum, 1e-9))  # N/m per stage
         w_pair = per_pair(w)[:, None]
-    wp = per_pair(L.omega_p + v[_IP])[:, None]
-    wg = per_pair(L.omega_g + v[_IG])[:, None]
-    ff_pair, tp_pair = friction.segment_loads(
-        segs.mid, segs.half, segs.length, w_pair, wp, wg, L.L_AC[:, None], L.L_CB[:, None], L.cos_bb[:, None],
-        L.e_eff[:, None], L.roughness[:, None], model.eta0)
+    if friction.n_nodes and E is None:  # the integrand once per stage (`friction.stage_series`)
+        ff_pair, tp_pair = _stage_friction(model, friction, w, L.omega_p + v[_IP], L.omega_g + v[_IG], segs, n1)
+    else:
+        wp = per_pair(L.omega_p + v[_IP])[:, None]
+        wg = per_pair(L.omega_g + v[_IG])[:, None]
+        ff_pair, tp_pair = friction.segment_loads(
+            segs.mid, segs.half, segs.length, w_pair, wp, wg, L.L_AC[:, None], L.L_CB[:, None], L.cos_bb[:, None],
+            L.e_eff[:, None], L.roughness[:, None], model.eta0)
     ff, tp = stage_sums(ff_pair), stage_sums(tp_pair)  # F_f, T_fp (2,)
     # T_fg = sum qm rho_g with rho_p + rho_g = L_AB at every point: one sum fewer
     tg = stage_sums((L.L_AC + L.L_CB) * ff_pair - tp_pair)
     return _assemble(model, q, v, e_int, F, ff, tp, tg)
+
+
+def _stage_friction(model: Model, friction, w, omega_p, omega_g, segs, n1):
+    """Friction force and pinion torque of each pair (P,) of both stages from the stage
+    series of the friction integrand (`friction.stage_series`, `friction.segment_shares`):
+    `w`, the speeds (2,) per stage; `segs` the fused (P, 2) segments; n1 pairs in stage 1."""
+    from .friction import segment_shares, stage_series
+
+    g = model.geoms
+    L = model.layout
+
+    def stages(f):
+        return jnp.stack([jnp.asarray(f(j), dtype=float) for j in range(2)])
+
+    lo, half, series = stage_series(
+        friction, friction.n_nodes, w, omega_p, omega_g, stages(lambda j: g[j].L_AC),
+        stages(lambda j: g[j].L_AB - g[j].L_AC), stages(lambda j: g[j].L_CP), stages(lambda j: g[j].L_CD),
+        stages(lambda j: jnp.cos(g[j].beta_b)), jnp.stack(model.e_eff), L.roughness[jnp.array([0, n1])], model.eta0)
+    n2 = L.roughness.shape[0] - n1
+
+    def expand(x):  # (2, ...) -> (P, ...), a concatenation of broadcasts (see `build_layout`)
+        return jnp.concatenate([jnp.broadcast_to(x[0], (n1,) + x.shape[1:]), jnp.broadcast_to(x[1], (n2,) + x.shape[1:])])
+
+    a, b = segment_shares(expand(lo), expand(half), expand(series), segs.mid, segs.half, segs.length)
+    w_pair = expand(w)
+    return w_pair * a, w_pair * b
 
 
 def _assemble(model: Model, q, v, e_int, F, ff, tp, tg):

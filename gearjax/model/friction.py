@@ -187,6 +187,15 @@ def tanh_quotient(q, z):
     return (q * (1.0 - e)) / (1.0 + e)
 
 
+def _check_rule(model):
+    """`n_gauss` >= 1; `n_nodes` 0 (Gauss points per segment) or >= 2 (the integral per stage)."""
+    gauss_rule(model.n_gauss)
+    n = model.n_nodes
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0 or n == 1:
+        raise ValueError(f"{type(model).__name__}.n_nodes = {n!r} is not allowed: it must be 0 (the Gauss rule per "
+                         "contact segment) or an integer >= 2 (Chebyshev nodes per flank of each stage)")
+
+
 class AbstractFrictionModel(eqx.Module):
     """Friction coefficient magnitude mu >= 0 at the contact points. The direction is
     `tanh(V_s / v_eps)` (smoothed sign of the sliding speed), so friction always opposes
@@ -195,9 +204,21 @@ class AbstractFrictionModel(eqx.Module):
     `n_gauss` (static) Gauss points integrate the friction along each contact segment
     (approach and recess flank of each pair). Default 4: the EHL coefficient peaks
     sharply near the pitch point and near the base circle of the 13-tooth pinion, so
-    2 points put the stage-2 2x mesh harmonic 13 % off the converged (8-point) value,
-    3 points 3.3 %, 4 points 1.1 %, 6 points 0.4 % (all 1x-3x harmonics of both stages,
-    thesis gearbox, 1 s; benchmarks/README.md, which also has the cost per step)."""
+    against 32 points the 1x-3x harmonics of both stages (thesis gearbox) are 13 % off with
+    2 points, 0.91 % with 4, 0.18 % with 6 and 0.25 % with 8 (benchmarks/README.md, "The
+    friction integral per stage", which also has the cost per step).
+
+    `n_nodes` (static, default 0: off) integrates per stage instead: the friction integrand
+    depends on the position u along the path of contact only (the load per length and
+    the speeds are the stage's), so it is evaluated once per stage at `n_nodes` Chebyshev
+    nodes of each flank (approach and recess, split at the pitch point), and each
+    segment takes its share from the antiderivative of the interpolating series at its
+    ends (`stage_series`, `segment_shares`). Against 32 Gauss points per segment, 12 nodes
+    put the 1x-3x harmonics within 0.062 % and the instantaneous friction force within
+    0.27 % of its largest value (stage 2; 4 Gauss points: 0.91 % and 3.0 %), at 1.3x the
+    cost per RK4 step of 4 Gauss points on XLA:CPU; 8 nodes: 0.13 % and 0.42 % at 1.05x.
+    Gearboxes with manufacturing errors give each pair its own load per length and use
+    the Gauss rule whatever `n_nodes` says."""
 
     v_eps: eqx.AbstractVar[float]
 
@@ -242,6 +263,10 @@ class NoFriction(AbstractFrictionModel):
 
     v_eps: float = 0.01
     n_gauss: int = eqx.field(static=True, default=4)
+    n_nodes: int = eqx.field(static=True, default=0)
+
+    def __check_init__(self):
+        _check_rule(self)
 
     def coefficient(self, kin, eta0, roughness):
         return jnp.zeros_like(kin.v_s)
@@ -254,8 +279,10 @@ class ConstantFriction(AbstractFrictionModel):
     mu: float = 0.04
     v_eps: float = 0.01
     n_gauss: int = eqx.field(static=True, default=4)
+    n_nodes: int = eqx.field(static=True, default=0)
 
     def __check_init__(self):
+        _check_rule(self)
         if V.is_concrete(self.mu, self.v_eps):
             V.in_range("ConstantFriction.mu", self.mu, 0.0, 1.0)
             V.positive("ConstantFriction.v_eps", self.v_eps, "m/s")
@@ -269,6 +296,10 @@ class XuKahramanEHL(AbstractFrictionModel):
 
     v_eps: float = 0.01
     n_gauss: int = eqx.field(static=True, default=4)
+    n_nodes: int = eqx.field(static=True, default=0)
+
+    def __check_init__(self):
+        _check_rule(self)
 
     def coefficient(self, kin, eta0, roughness):
         return xu_kahraman_mu_of(kin, eta0, roughness)
@@ -551,6 +582,20 @@ def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_
     # linear law a tensile mesh force (F_n < 0) carries no friction, so friction always dissipates.
     w = jnp.maximum(normal_force, 0.0) / jnp.maximum(l_sum, 1e-9)
     length = jnp.concatenate([seg.length for seg in segments])
+    if model.n_nodes and load_intensity is None:  # the integrand once per stage (`stage_series`)
+        one = [jnp.reshape(jnp.asarray(a, dtype=float), (1,)) for a in
+               (w, omega_p, omega_g, geom.L_AC, geom.L_AB - geom.L_AC, geom.L_CP, geom.L_CD, jnp.cos(geom.beta_b), e_eff,
+                roughness)]
+        lo, half, series = stage_series(model, model.n_nodes, *one, eta0)
+        mid = jnp.stack([seg.mid for seg in segments], axis=1)
+        half_s = jnp.stack([seg.half for seg in segments], axis=1)
+        ls = jnp.stack([seg.length for seg in segments], axis=1)
+        ff_s, tp_s = segment_shares(lo[0], half[0], series[0], mid, half_s, ls)
+        ff, tp = w * jnp.sum(ff_s), w * jnp.sum(tp_s)
+        tg = (geom.L_AB) * ff - tp  # rho_p + rho_g = L_AB
+        # the friction power -sum qm V_s with V_s = w_p rho_p - w_g rho_g
+        pw = -(omega_p * tp - omega_g * tg)
+        return ff, tp, tg, pw
     if load_intensity is not None:
         w = load_intensity[:, None]
     u = jnp.concatenate([seg.u for seg in segments])
@@ -564,3 +609,97 @@ def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_
     tg = jnp.sum(qm * kin.rho_g)
     pw = -jnp.sum(qm * kin.v_s)
     return ff, tp, tg, pw
+
+
+# ---------------------------------------------------------------------------------------
+# The friction integral per stage (`n_nodes > 0`): the integrand once per stage, at fixed
+# nodes along the path of contact, and each segment's share from its antiderivative.
+
+
+@functools.cache
+def chebyshev_rule(n: int):
+    """NumPy constants of the n-point Chebyshev rule on [-1, 1]: the nodes `x_k = cos(pi (k +
+    1/2)/n)`, the matrix `V` (n, n) from values at the nodes to the coefficients of the
+    interpolating series `sum_j c_j T_j`, and `M` (n + 1, n) from values to the coefficients
+    of its antiderivative that is 0 at x = -1 (`numpy.polynomial.chebyshev.chebint`)."""
+    if not isinstance(n, (int, np.integer)) or n < 2:
+        raise ValueError(f"n_nodes = {n!r} is not allowed: it must be an integer >= 2 (or 0 for Gauss points)")
+    n = int(n)
+    k = np.arange(n)
+    x = np.cos(np.pi * (k + 0.5) / n)
+    V = (2.0 / n) * np.cos(np.pi * np.outer(np.arange(n), k + 0.5) / n)
+    V[0] *= 0.5
+    A = np.stack([np.polynomial.chebyshev.chebint(np.eye(n)[j], lbnd=-1.0) for j in range(n)], axis=1)
+    return x, V, A @ V
+
+
+def clenshaw(c, x):
+    """`sum_j c[..., j] T_j(x)` by Clenshaw's recurrence; `c` (..., m), `x` broadcasting
+    against `c[..., 0]`."""
+    m = c.shape[-1]
+    b1 = jnp.zeros_like(x * c[..., 0])
+    b2 = b1
+    for j in range(m - 1, 0, -1):
+        b1, b2 = c[..., j] + 2.0 * x * b1 - b2, b1
+    return c[..., 0] + x * b1 - b2
+
+
+def stage_series(model: AbstractFrictionModel, n: int, w, omega_p, omega_g, L_AC, L_CB, L_CP, L_CD, cos_beta_b,
+                 e_eff, roughness, eta0):
+    """The antiderivatives of the friction integrand `g(u) = mu(u) tanh(V_s(u)/v_eps)` and
+    of `g rho_p` along each flank of each stage (approach `[0, L_CP]`, recess `[L_CP,
+    L_CD]`, u from C), as Chebyshev series through the integrand's values at the n
+    Chebyshev nodes of the flank.
+
+    **Arguments** (SI), one value per stage, shape (S,): `w` the load per unit length
+    (N/m), the shaft speeds (rad/s), the geometry (m; `cos_beta_b`), `e_eff` (Pa),
+    `roughness` (m); `eta0` (Pa s). **Returns** `(lo, half, series)`: each flank's start
+    and half-width (m, (S, 2)) and the coefficients (S, 2, 2, n + 1) of the two
+    antiderivatives from the flank's start (m and m^2; T_0..T_n in the flank's variable
+    x = (u - lo)/half - 1).
+    """
+    x, _, M = chebyshev_rule(n)
+    lo = jnp.stack([jnp.zeros_like(L_CP), L_CP], axis=-1)  # (S, 2)
+    hi = jnp.stack([L_CP, L_CD], axis=-1)
+    half = 0.5 * (hi - lo)
+    u = 0.5 * (lo + hi)[..., None] + half[..., None] * x  # (S, 2, n)
+
+    def ex(a):
+        return jnp.asarray(a)[..., None, None]
+
+    kin = kinematics_at(u, ex(L_AC), ex(L_CB), ex(cos_beta_b), ex(omega_p), ex(omega_g), ex(w), ex(e_eff))
+    g = model.signed(model.coefficient(kin, eta0, ex(roughness)), kin.v_s)
+    vals = jnp.stack([g, g * kin.rho_p], axis=-2)  # (S, 2, 2, n)
+    # the map from the node values to the series written out as n products with the
+    # columns of M, not `@` or a product and a reduction (benchmarks/README.md, "The
+    # friction integral per stage")
+    # products and sums, not `@` (benchmarks/README.md, "The friction integral per stage")
+    return lo, half, jnp.sum(vals[..., None, :] * M, axis=-1) * half[..., None, None]
+
+
+NARROW = 1e-4  # of a flank's half-width: the narrowest span a segment's mean is taken over
+
+
+def segment_shares(lo, half, series, mid, seg_half, length):
+    """The friction force and pinion torque per unit load of each pair of one stage, `(sum_f
+    l_f mean_f g, sum_f l_f mean_f g rho_p)` over its flanks f, from the stage's series
+    (`stage_series` of one stage: `lo`, `half` (2,), `series` (2, 2, n + 1)) and the
+    contact segments of its pairs (transverse midpoint `mid`, half-span `seg_half`, length
+    `length`, m, (n, 2)).
+
+    The mean of g over a segment is the antiderivative's difference over its span divided
+    by the span, taken over at least `NARROW` of the flank's half-width about the midpoint
+    (0.2-0.4 um on the thesis gears): a spur line (span 0) then gets the integrand at its
+    midpoint to a relative error of order NARROW^2, and no select or second series is
+    needed. **Returns** two (n,) arrays (m, m^2), to be multiplied by the load per unit
+    length."""
+    inv = 1.0 / jnp.where(half > 0, half, 1.0)
+    centre = lo + half
+    h = jnp.maximum(seg_half, NARROW * half)  # (n, 2)
+    ends = jnp.stack([mid - h, mid + h], axis=-1)  # (n, 2, 2)
+    xe = (ends - centre[..., None]) * inv[..., None]
+    if series.ndim == 3:  # one stage's series for all its pairs
+        series = series[None]
+    prim = clenshaw(series[..., None, :], xe[:, :, None, :])  # (n, 2 flanks, 2 series, 2 ends)
+    share = (length / (2.0 * h))[..., None] * (prim[..., 1] - prim[..., 0])  # (n, 2, 2)
+    return jnp.sum(share[..., 0], axis=-1), jnp.sum(share[..., 1], axis=-1)
