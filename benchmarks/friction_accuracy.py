@@ -12,7 +12,8 @@
 2. The 1x-3x mesh harmonics of both stages (settle 0.05 s, 0.1 s analysed) against the
    Gauss rule at 32 points (their largest relative error).
 3. µs per RK4 step of one trajectory (a `lax.scan` RK4 of 4000 steps, as in
-   forward_step.py), the methods interleaved over rounds, best of each.
+   forward_step.py) and per trajectory-step of a vmap batch of 32 wear depths (1000
+   steps), the methods interleaved over rounds, best of each.
 """
 
 from __future__ import annotations
@@ -120,7 +121,23 @@ def speed(gb, op, quick, rounds):
             t0 = time.perf_counter()
             jax.block_until_ready(run(g, op))
             best[name] = min(best[name], (time.perf_counter() - t0) / n * 1e6)
-    return [{"method": k, "us_per_rk4_step": v} for k, v in best.items()]
+    rows = [{"method": k, "us_per_rk4_step": v} for k, v in best.items()]
+    # a vmap batch of 32 wear depths (as forward_breakdown.py), µs per trajectory-step
+    nb = 100 if quick else 1000
+    runb = make_run(nb)
+    wear = jnp.linspace(0.0, 0.1, 4 if quick else 32)
+    batch = [(name, jax.jit(lambda r, g=g: jax.vmap(lambda x: runb(gj.with_wear(g, x), op))(r))) for name, g in cases]
+    for _, f in batch:
+        jax.block_until_ready(f(wear))
+    bbest = {name: np.inf for name, _ in batch}
+    for _ in range(1 if quick else max(2, rounds // 2)):
+        for name, f in batch:
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(wear))
+            bbest[name] = min(bbest[name], (time.perf_counter() - t0) / nb / len(wear) * 1e6)
+    for r in rows:
+        r["us_per_trajectory_step_batch"] = bbest[r["method"]]
+    return rows
 
 
 def main(argv=None):
@@ -147,9 +164,9 @@ def main(argv=None):
             print(f"  {r['method']:10s} {r['max_rel_error']:.2e}  ({r['per_stage'][0]:.2e} / {r['per_stage'][1]:.2e})")
     if not a.no_speed:
         out["speed"] = speed(gb, op, a.quick, a.rounds)
-        print("µs per RK4 step, one trajectory (best over interleaved rounds)")
+        print("µs per RK4 step: one trajectory / per trajectory-step in a vmap batch of 32 (best over interleaved rounds)")
         for r in out["speed"]:
-            print(f"  {r['method']:10s} {r['us_per_rk4_step']:.2f}")
+            print(f"  {r['method']:10s} {r['us_per_rk4_step']:.2f} / {r['us_per_trajectory_step_batch']:.2f}")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
     return out

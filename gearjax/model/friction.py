@@ -215,8 +215,9 @@ class AbstractFrictionModel(eqx.Module):
     segment takes its share from the antiderivative of the interpolating series at its
     ends (`stage_series`, `segment_shares`). Against 32 Gauss points per segment, 12 nodes
     put the 1x-3x harmonics within 0.062 % and the instantaneous friction force within
-    0.27 % of its largest value (stage 2; 4 Gauss points: 0.91 % and 3.0 %), at 1.3x the
-    cost per RK4 step of 4 Gauss points on XLA:CPU; 8 nodes: 0.13 % and 0.42 % at 1.05x.
+    0.27 % of its largest value (stage 2; 4 Gauss points: 0.91 % and 3.0 %), at 1.25-1.30x
+    the cost per RK4 step of 4 Gauss points on XLA:CPU for one trajectory and 2.7x in a
+    vmap batch; 8 nodes: 0.13 % and 0.42 % at 0.96-1.05x and 1.9x.
     Gearboxes with manufacturing errors give each pair its own load per length and use
     the Gauss rule whatever `n_nodes` says."""
 
