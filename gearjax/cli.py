@@ -521,7 +521,8 @@ def run():
     command = next((a for a in sys.argv[1:] if not a.startswith("-")), None)
     if command == "simulate" and "EQX_ON_ERROR" not in os.environ and not off and "--no-compile-cache" not in sys.argv:
         try:
-            import equinox._errors as eqx_errors  # read at each check's trace; the variable is read at import
+            # equinox reads this module variable when a check is traced (EQX_ON_ERROR only at import)
+            import equinox._errors as eqx_errors
 
             eqx_errors.EQX_ON_ERROR = "nan"
         except (ImportError, AttributeError):  # pragma: no cover - equinox moved it: runs stay correct, uncached

@@ -258,7 +258,8 @@ def test_ehl_segment_loads_derivative_equals_autodiff_of_the_composition(thesis)
         np.testing.assert_allclose(fd, col, rtol=1e-5, atol=1e-6 * float(jnp.max(jnp.abs(col))))
 
 
-@pytest.mark.parametrize("model", [gj.NoFriction(), gj.ConstantFriction(mu=0.05), gj.XuKahramanEHL()])
+@pytest.mark.parametrize("model", [gj.NoFriction(), gj.ConstantFriction(mu=0.05), gj.XuKahramanEHL(),
+                                   gj.XuKahramanEHL(n_nodes=8)])
 def test_friction_power_is_dissipative(thesis, model):
     gb, op = thesis
     m = build_model(gb, op)

@@ -641,9 +641,9 @@ def vector_field_by_stage(t, y, model: Model):
 
 
 # The vector fields as jitted functions: a solver calls them several times per step (RK4 four
-# times), and the trace of each call is then one cached trace instead of one per call, which
-# halves the time to trace `simulate` (benchmarks/README.md, "Start-up"); XLA inlines the
-# calls, so the compiled step is the same
+# times), and the trace of each call is then one cached trace instead of one per call: tracing
+# `simulate` took 2.05 s instead of 2.58 s (benchmarks/README.md, "Start-up"); XLA inlines
+# the calls, so the compiled step is the same
 FORMS = {"fused": (eqx.filter_jit(vector_field), generalized_forces),
          "by_stage": (eqx.filter_jit(vector_field_by_stage), generalized_forces_by_stage)}
 

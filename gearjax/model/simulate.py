@@ -410,7 +410,7 @@ _finish_jit = eqx.filter_jit(_finish)
 def _simulate_pieces(gearbox, op, y0_offset, *, n_out, fs, settle, dt, init, form, pieces=PIECES):
     """`_simulate` with `solver="rk4"`, fixed steps, in `pieces` calls with a progress bar:
     the same steps at the same times, so the same numbers to rounding
-    (tests/test_simulate.py)."""
+    (tests/test_transforms.py)."""
     from .._progress import progress_bar
 
     model, y0 = _setup_jit(gearbox, op, y0_offset, init)
