@@ -24,6 +24,8 @@ def _tables() -> str:
         return p.bounds_text() + ("" if p.plausible is None else f"; plausible {p.plausible[0]:g} to {p.plausible[1]:g}")
 
     def default(p):
+        if isinstance(p.default, bool):  # as TOML writes it
+            return f"`{str(p.default).lower()}`"
         return "" if p.default is None else f"`{p.default!r}`"
 
     out = ["## Per stage", "",

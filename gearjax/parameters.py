@@ -42,7 +42,7 @@ from .model.stiffness import N_PER_MM_UM
 #: the file's value kinds (`gearbox_file` checks them): int, num (finite number), pos (> 0),
 #: str, hand ("LH"/"RH"), stiff (number > 0 or "iso"), list3, list4x3, weights, teeth (one
 #: number per tooth of the gear)
-KINDS = ("int", "num", "pos", "str", "hand", "stiff", "list3", "list4x3", "weights", "teeth")
+KINDS = ("int", "num", "pos", "str", "bool", "hand", "stiff", "list3", "list4x3", "weights", "teeth")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -442,6 +442,9 @@ def _entries() -> dict:
                                   key=key if stage else None, stage=stage, read=read, write=write)
     other = [
         Parameter("name", "name of the gearbox (for the record)", "-", section="", key="name", kind="str"),
+        Parameter("allow_implausible", "accept values that are possible but implausible (a unit off by 1000 is the "
+                  "usual cause; the error says which values), as the command line's --allow-implausible does",
+                  "-", section="", key="allow_implausible", kind="bool", default=False),
         Parameter("torsional_stiffness_nm_per_rad", "torsional stiffness of the shafts [motor-pinion 1, gear 1-pinion 2,"
                   " gear 2-load]", "N m/rad", section="shafts", key="torsional_stiffness_nm_per_rad", kind="list3",
                   required=True),

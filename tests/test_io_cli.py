@@ -196,3 +196,30 @@ def test_implausible_values_need_a_flag(capsys):
         with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=msg):
             gj.load_gearbox(values={name: value})
         assert gj.load_gearbox(values={name: value}, allow_implausible=True)
+        # the gearbox file may say so itself, for that file only
+        assert gj.load_gearbox(values={name: value, "allow_implausible": True})
+
+
+def test_the_gearbox_file_can_allow_implausible_values(tmp_path):
+    """`allow_implausible = true` at the top of a file accepts its implausible values, as the
+    flag does; anything but a TOML boolean is refused by name; false changes nothing."""
+    text = (gj.files.gearbox_file.default_gearbox_path().read_text()
+            .replace("mass_pinion_kg = 0.90", "mass_pinion_kg = 900", 1))
+    assert "mass_pinion_kg = 900" in text
+    bad = tmp_path / "grams.toml"
+    bad.write_text(text)
+    with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=r"grams.toml: implausible values: stage 1: the "
+                       r"pinion mass 900 kg.*write allow_implausible = true at the top of the gearbox file"):
+        gj.load_gearbox(bad)
+    bad.write_text("allow_implausible = false\n" + text)
+    with pytest.raises(gj.files.gearbox_file.GearboxFileError, match="implausible values"):
+        gj.load_gearbox(bad)
+    ok = tmp_path / "allowed.toml"
+    ok.write_text("allow_implausible = true\n" + text)
+    gb, _ = gj.load_gearbox(ok)
+    assert float(gb.stages[0].mass_p) == 900.0
+    for v in ('"yes"', "1"):
+        ok.write_text(f"allow_implausible = {v}\n" + text)
+        with pytest.raises(gj.files.gearbox_file.GearboxFileError,
+                           match=rf"\[top level\] allow_implausible = .* is invalid: expected true or false"):
+            gj.load_gearbox(ok)

@@ -66,6 +66,8 @@ def _check_section(path, where, table, spec):
             bad = "a number > 0"
         elif kind == "str" and not isinstance(v, str):
             bad = "a string"
+        elif kind == "bool" and not isinstance(v, bool):
+            bad = "true or false"
         elif kind == "hand" and v not in ("LH", "RH"):
             bad = "'LH' or 'RH'"
         elif kind == "stiff" and not (v == "iso" or (_number(v) and v > 0)):
@@ -107,7 +109,8 @@ def load_gearbox(path=None, values: dict | None = None, allow_implausible: bool 
     `values` {name: human value} overrides what the file says (`set_values`; names and
     units of `gearjax.parameters`), as the command line's `--set NAME=VALUE` does.
     `allow_implausible` accepts values that are possible but implausible (`plausibility`;
-    CLI `--allow-implausible`). **Returns:** `(gearbox, operating_point)`; the operating
+    CLI `--allow-implausible`; the file's own top-level `allow_implausible = true` does the
+    same for that file). **Returns:** `(gearbox, operating_point)`; the operating
     point comes from the file's optional `[operating_point]` table (defaults 1485 rpm,
     316 N m, 60 degC).
     """
@@ -160,7 +163,8 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
                       ) -> tuple[Gearbox, OperatingPoint]:
     """Build `(Gearbox, OperatingPoint)` from the parsed contents of a gearbox file (its
     keys, units, defaults and bounds: `gearjax.parameters.REGISTRY`); values that are
-    possible but implausible (`plausibility`) are an error unless `allow_implausible`."""
+    possible but implausible (`plausibility`) are an error unless `allow_implausible` or
+    the file's top-level `allow_implausible = true`."""
     schema = file_schema()
     top = schema[""]
     for k in data:
@@ -265,9 +269,10 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
     gearbox = Gearbox(stages=tuple(stages), bearings=bearings, shafts=shafts, motor=motor,
                       load_inertia=float(sec("load", "inertia_kgm2")), oil=oil, friction=friction, sensor=sensor)
     odd = _implausible_values(data, schema) + plausibility(gearbox)
-    if odd and not allow_implausible:
+    if odd and not (allow_implausible or data.get("allow_implausible", False)):
         raise GearboxFileError(f"{path}: implausible values: " + "; ".join(odd) + " If they are right, pass "
-                               "--allow-implausible (Python: allow_implausible=True).")
+                               "--allow-implausible (Python: allow_implausible=True) or write allow_implausible = "
+                               "true at the top of the gearbox file.")
     opd = {k: data.get("operating_point", {}).get(k, schema["operating_point"][k].default)
            for k in ("speed_rpm", "load_nm", "oil_temp_c")}
     try:
