@@ -321,6 +321,11 @@ _STAGE = {
     "profile_shift_gear": dict(description="gear profile-shift coefficient", unit="-", default=0.0, lo=-2.0, hi=2.0),
     "addendum_coefficient": dict(description="addendum coefficient h_a", unit="-", kind="pos", default=1.0, lo=0.1,
                                  hi=3.0),
+    "tool_addendum_coefficient": dict(description="addendum of the basic rack (hob) that cut both gears, h_aP0 / m_n: "
+                                      "sets the root circles", unit="-", kind="pos", default=1.25, lo=0.5, hi=3.0),
+    "tool_tip_radius_coefficient": dict(description="tip rounding radius of that rack, rho_aP0 / m_n (ISO 53 profile "
+                                        "A 0.38, C 0.25): sets the fillets and the undercut", unit="-", kind="num",
+                                        default=0.25, lo=0.0, hi=1.0),
     "tip_radius_pinion_mm": dict(description="pinion tip radius (default from module, shift and h_a)", unit="mm",
                                  kind="pos", lo=0.1, hi=1e4, scale=1e-3),
     "tip_radius_gear_mm": dict(description="gear tip radius (default from module, shift and h_a)", unit="mm",

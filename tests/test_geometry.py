@@ -148,3 +148,107 @@ def test_tip_thickness_and_pointed_teeth():
         gj.GearStage(58, 47, 1.25e-3, math.radians(27), 25e-3, 0.9, 0.58, x_p=3.0, x_g=3.0)
     with pytest.raises(ValueError, match=r"interference, the pinion tip reaches the line of action at L_AD"):
         gj.GearStage(40, 13, 2e-3, 0.0, 20e-3, 1.0, 0.2, x_p=0.0, x_g=0.0, h_a=1.0)
+
+
+def _swept_depth(z, m_n, alpha_n, x, roll, h_a0=1.25, rho_a0=0.38):
+    """Independent of `form_roll`: how deep (m) a spur basic rack, moved through many
+    positions, cuts into the involute point at `roll` from the base circle (largest
+    penetration of the point into the tool over the positions; <= 0: not cut)."""
+    r = z * m_n / 2
+    r_b = r * math.cos(alpha_n)
+    inv = lambda a: math.tan(a) - a  # noqa: E731
+    R = math.hypot(r_b, roll)
+    half_space = (math.pi * m_n - m_n * (math.pi / 2 + 2 * x * math.tan(alpha_n))) / (2 * r)
+    th = half_space + inv(math.acos(r_b / R)) - inv(alpha_n)
+    px, py = R * math.sin(th), R * math.cos(th)
+    phi = np.linspace(-1.0, 1.0, 2_000_001) * 2 * math.pi / z
+    X = np.cos(phi) * px - np.sin(phi) * py + r * phi  # rack frame
+    Y = np.sin(phi) * px + np.cos(phi) * py
+    y0, rho = r + x * m_n, rho_a0 * m_n
+    h_ff = (h_a0 - rho_a0 * (1 - math.sin(alpha_n))) * m_n
+    xc, yc = math.pi * m_n / 4 - h_ff * math.tan(alpha_n) - rho * math.cos(alpha_n), y0 - (h_a0 * m_n - rho)
+    h = y0 - Y
+    flank = (math.pi * m_n / 4 - h * math.tan(alpha_n) - np.abs(X)) * math.cos(alpha_n)
+    corner = np.where(np.abs(X) > xc, rho - np.hypot(np.abs(X) - xc, Y - yc), h_a0 * m_n - h)
+    return float(np.where(h <= h_ff, flank, np.where(h <= h_a0 * m_n, corner, -1.0)).max())
+
+
+def test_form_roll_against_the_standard_and_a_swept_rack():
+    """The lowest involute point: without undercut it is the form point of ISO 21771 (the
+    thesis stage-1 pinion, by hand: alpha_t = 22.2197 deg, r = 72.5 / (2 cos 27 deg) =
+    40.6843 mm, h_FfP = (1.25 - 0.25 (1 - sin 20 deg)) 1.25 mm = 1.35688 mm, rho_F =
+    r sin alpha_t - h_FfP / sin alpha_t = 15.3851 - 3.5881 = 11.7970 mm); with undercut (a 10-tooth spur pinion,
+    profile A) it is where an independent swept-rack computation stops cutting deeper than
+    1 um, within 0.02 mm."""
+    from gearjax.model.geometry import UNDERCUT_DEPTH, form_roll
+
+    s = gj.GearStage(**stage_kwargs(1), h_a=1.135)
+    g = s.geometry()
+    at, r = float(g.alpha_t), float(g.r_p)
+    h_ff = (1.25 - 0.25 * (1 - math.sin(math.radians(20)))) * 1.25e-3
+    assert math.degrees(at) == pytest.approx(22.2197, abs=1e-4) and r * 1e3 == pytest.approx(40.6843, abs=1e-4)
+    assert float(form_roll(s, g)[0]) == pytest.approx(r * math.sin(at) - h_ff / math.sin(at), rel=1e-12)
+    assert float(form_roll(s, g)[0]) * 1e3 == pytest.approx(11.7970, abs=1e-4)
+
+    from types import SimpleNamespace
+
+    from gearjax.model.geometry import stage_geometry
+
+    def pinion(z):  # the fields form_roll reads (a GearStage of it would interfere with any gear)
+        st = SimpleNamespace(z_p=z, z_g=60, m_n=2e-3, alpha_n=math.radians(20), beta=0.0, b=20e-3, x_p=0.0, x_g=0.0,
+                             h_a=1.0, r_a_p=None, r_a_g=None, tool_addendum=1.25, tool_tip_radius=0.38)
+        return st, stage_geometry(st)
+
+    a = math.radians(20)
+    f = float(form_roll(*pinion(10))[0])
+    assert 0.5e-3 < f < 1.5e-3  # the standard form point lies inside the base circle (rho_F < 0)
+    assert _swept_depth(10, 2e-3, a, 0.0, f - 0.02e-3) > UNDERCUT_DEPTH
+    assert _swept_depth(10, 2e-3, a, 0.0, f + 0.02e-3) < UNDERCUT_DEPTH
+    # profile A: h_FfP = 1.0 m_n, so the rack's straight flank undercuts below z = 2 /
+    # sin^2(20 deg) = 17.1; at module 2 the swept rack cuts 2.1 um deep at 13 teeth, 0.87 um
+    # at 14 and 0.035 um at 16 (`_swept_depth` at 0.01 mm roll), and only > 1 um counts
+    assert _swept_depth(13, 2e-3, a, 0.0, 0.01e-3) > UNDERCUT_DEPTH > _swept_depth(14, 2e-3, a, 0.0, 0.01e-3)
+    for z, cut in ((13, True), (14, False), (16, False)):
+        st, g = pinion(z)
+        rho_f = float(g.r_p) * math.sin(a) - 2e-3 / math.sin(a)
+        assert (float(form_roll(st, g)[0]) > max(rho_f, 0.0)) == cut, z
+
+
+def test_tip_to_fillet_interference_and_clearance_are_errors():
+    """The thesis stage 1 (h_a = 1.135, docs/model/geometry.md) meshes above both fillets
+    when cut by a profile-C rack (rho_aP0 = 0.25 m_n); a profile-A rack (0.38) leaves the
+    fillets 0.07 mm (pinion) and 0.13 mm (gear) above where the tips reach. A tip that
+    reaches the other root circle, and a tool rounding that does not fit the tool's tip,
+    are errors too. Under jit the check is traced."""
+    gj.GearStage(**stage_kwargs(1), h_a=1.135)
+    with pytest.raises(ValueError, match=r"stage 1: tip-to-fillet interference: the gear tip meets the pinion 12.0096\d* "
+                       r"mm .* below the lowest point of its involute at 12.0798\d* mm"):
+        gj.GearStage(**stage_kwargs(1), h_a=1.135, tool_tip_radius=0.38, name="stage 1")
+    with pytest.raises(ValueError, match=r"radial clearance -0.0625 mm <= 0"):
+        gj.GearStage(**stage_kwargs(1), h_a=1.3, tool_addendum=1.25, tool_tip_radius=0.0)
+    with pytest.raises(ValueError, match=r"tool_tip_radius = 0.5: the tip rounding does not fit .* allowed up to 0.47"):
+        gj.GearStage(**stage_kwargs(1), tool_tip_radius=0.5)
+    with pytest.raises(ValueError, match=r"tool_addendum = 'x': must be a number from 0.5 to 3"):
+        gj.GearStage(**stage_kwargs(1), tool_addendum="x")
+    good = gj.GearStage(**stage_kwargs(1), h_a=1.135)
+
+    @jax.jit
+    def checked(h_a):
+        s = eqx.tree_at(lambda s: s.h_a, good, h_a)
+        g = s.geometry()
+        return check_geometry(g, s.n_pairs, "stage 1", g.L_CD, stage=s)
+
+    assert np.isfinite(float(checked(1.135)))
+    with pytest.raises(Exception, match="tip-to-fillet interference"):
+        jax.block_until_ready(checked(1.2))
+
+
+def test_the_gearbox_file_names_the_tool(tmp_path):
+    text = gj.files.gearbox_file.default_gearbox_path().read_text()
+    f = tmp_path / "tool.toml"
+    f.write_text(text.replace("addendum_coefficient = 1.135", "addendum_coefficient = 1.135\ntool_tip_radius_coefficient = 0.38", 1))
+    with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=r"tool.toml: \[stage 1\] stage 1: tip-to-fillet"):
+        gj.load_gearbox(f)
+    f.write_text(text.replace("addendum_coefficient = 1.135", "addendum_coefficient = 1.135\ntool_addendum_coefficient = 9", 1))
+    with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=r"\[stage 1\] tool_addendum_coefficient = 9"):
+        gj.load_gearbox(f)

@@ -199,6 +199,8 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
             alpha_n=math.radians(val(st, "normal_pressure_angle_deg")),
             x_p=float(val(st, "profile_shift_pinion")), x_g=float(val(st, "profile_shift_gear")),
             h_a=float(val(st, "addendum_coefficient")),
+            tool_addendum=float(val(st, "tool_addendum_coefficient")),
+            tool_tip_radius=float(val(st, "tool_tip_radius_coefficient")),
             r_a_p=si("tip_radius_pinion_mm"), r_a_g=si("tip_radius_gear_mm"),
             inertia_p=si("inertia_pinion_kgm2"), inertia_g=si("inertia_gear_kgm2"),
             damping_ratio=float(val(st, "mesh_damping_ratio")),

@@ -27,12 +27,30 @@ DOF_NAMES = (
 TRANSLATION_NAMES = DOF_NAMES[6:]
 
 
+def _tool(h_a0, rho_a0, alpha_n, name):
+    """The basic rack that cut the gears, checked: its tip rounding must fit its tip."""
+    for nm, v, lo, hi in (("tool_addendum", h_a0, 0.5, 3.0), ("tool_tip_radius", rho_a0, 0.0, 1.0)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not lo <= float(v) <= hi:
+            raise ValueError(f"{name}.{nm} = {v!r}: must be a number from {lo:g} to {hi:g} (times the normal module)")
+    if V.is_concrete(alpha_n):
+        a = float(alpha_n)
+        # centre of the rounding at x >= 0: pi/4 - (h_a0 - rho (1 - sin a)) tan a - rho cos a >= 0
+        rho_max = (math.pi / 4 - h_a0 * math.tan(a)) / (math.cos(a) - (1 - math.sin(a)) * math.tan(a))
+        if rho_a0 > rho_max:
+            raise ValueError(f"{name}.tool_tip_radius = {rho_a0:g}: the tip rounding does not fit the tip of a tool with "
+                             f"addendum {h_a0:g} at {math.degrees(a):g} deg; allowed up to {max(rho_max, 0):.4g}")
+    return float(h_a0), float(rho_a0)
+
+
 class GearStage(eqx.Module):
     """One helical (or spur) gear stage: geometry, masses and mesh parameters.
 
     **Arguments** (SI): `z_p`, `z_g` tooth numbers (static); `m_n` normal module (m);
     `alpha_n` normal pressure angle (rad); `beta` helix angle (rad, 0 = spur); `b` face
     width (m); `x_p`, `x_g` profile-shift coefficients; `h_a` addendum coefficient;
+    `tool_addendum`, `tool_tip_radius` the basic rack that cut both gears, as multiples of
+    the module (static; default 1.25 and 0.25, ISO 53 profile C, the profile of standard
+    hobs: it sets the root circle and the fillet, docs/model/geometry.md);
     `r_a_p`, `r_a_g` explicit tip radii (m) or None; `hand` +1 when the pinion is right
     handed, -1 left handed (static; flips the axial force only); `mass_p`, `mass_g` (kg);
     `inertia_p`, `inertia_g` (kg m^2; default solid disks `m r^2/2` at the reference
@@ -60,6 +78,8 @@ class GearStage(eqx.Module):
     x_p: float
     x_g: float
     h_a: float
+    tool_addendum: float = eqx.field(static=True)
+    tool_tip_radius: float = eqx.field(static=True)
     r_a_p: float | None
     r_a_g: float | None
     mass_p: float
@@ -85,7 +105,7 @@ class GearStage(eqx.Module):
     n_pairs: int = eqx.field(static=True)
 
     def __init__(self, z_p, z_g, m_n, beta, b, mass_p, mass_g, *, alpha_n=math.radians(20.0),
-                 x_p=0.0, x_g=0.0, h_a=1.0, r_a_p=None, r_a_g=None, inertia_p=None, inertia_g=None,
+                 x_p=0.0, x_g=0.0, h_a=1.0, tool_addendum=1.25, tool_tip_radius=0.25, r_a_p=None, r_a_g=None, inertia_p=None, inertia_g=None,
                  stiffness_density=1.1e10, damping_ratio=0.05, wear_depth=0.0, wear_depth_gear=0.0,
                  roughness_wear_gain=10.0, breakage=None, mesh_phase=0.0,
                  young_modulus=206e9, poisson_ratio=0.3, roughness=0.07e-6, bore_radius_p=None,
@@ -101,6 +121,7 @@ class GearStage(eqx.Module):
         self.m_n, self.alpha_n, self.beta, self.b = m_n, alpha_n, beta, b
         self.x_p, self.x_g, self.h_a, self.r_a_p, self.r_a_g = x_p, x_g, h_a, r_a_p, r_a_g
         self.mass_p, self.mass_g = mass_p, mass_g
+        self.tool_addendum, self.tool_tip_radius = _tool(tool_addendum, tool_tip_radius, alpha_n, name)
         concrete = V.is_concrete(m_n, beta, mass_p, mass_g, b)
         if concrete:
             V.positive(f"{name}.m_n", m_n, "m")

@@ -85,8 +85,8 @@ def stage_geometry(stage) -> StageGeometry:
     a_w = (r_bp + r_bg) / jnp.cos(alpha_wt)
     r_ap = r_p + (stage.h_a + stage.x_p) * mn if stage.r_a_p is None else stage.r_a_p
     r_ag = r_g + (stage.h_a + stage.x_g) * mn if stage.r_a_g is None else stage.r_a_g
-    r_fp = r_p - (1.25 - stage.x_p) * mn
-    r_fg = r_g - (1.25 - stage.x_g) * mn
+    r_fp = r_p - (stage.tool_addendum - stage.x_p) * mn
+    r_fg = r_g - (stage.tool_addendum - stage.x_g) * mn
     sp = jnp.sqrt(jnp.maximum(r_ap**2 - r_bp**2, 0.0))
     sg = jnp.sqrt(jnp.maximum(r_ag**2 - r_bg**2, 0.0))
     L_AB = (r_bp + r_bg) * jnp.tan(alpha_wt)
@@ -119,6 +119,63 @@ def tip_thickness(stage, geom: StageGeometry):
     return tuple(out)
 
 
+# samples of the tool's tip rounding in `form_roll` (graded toward the flank, where the
+# generated point moves fastest); against 100,001 samples the undercut extent of a 10- to
+# 14-tooth pinion is within 0.01 mm at 4096
+N_ROUNDING = 4096
+# an undercut shallower than this (m) is not counted: it lies inside the profile form
+# tolerance of every ISO 1328-1 grade (f_falpha of grade 1 is about 1 um at module 1)
+UNDERCUT_DEPTH = 1e-6
+
+
+def form_roll(stage, geom: StageGeometry):
+    """Roll length (m, along the line of action from each gear's base-circle tangent point)
+    of the lowest point of the true involute of the pinion and the gear, cut by a basic rack
+    (tool addendum `h_aP0 = stage.tool_addendum m_n`, tip rounding `rho_aP0 =
+    stage.tool_tip_radius m_n`; docs/model/geometry.md): the larger of
+
+    - the form point, where the rounding meets the straight flank: `rho_F = r sin(alpha_t) -
+      (h_FfP - x m_n)/sin(alpha_t)`, `h_FfP = h_aP0 - rho_aP0 (1 - sin(alpha_n))` (ISO 21771);
+    - the top of the undercut: the highest point of the involute that the rounding cuts more
+      than `UNDERCUT_DEPTH` deep. The rounding's generated curve is its envelope in the gear's
+      frame (the contact normal passes through the pitch point), in the transverse section,
+      where the rounding is an ellipse.
+
+    Contact below it (on the fillet) is tip-to-fillet (trochoid) interference."""
+    out = []
+    an, beta, mn = stage.alpha_n, stage.beta, stage.m_n
+    ha0, rho = stage.tool_addendum * mn, stage.tool_tip_radius * mn
+    h_ff = ha0 - rho * (1 - jnp.sin(an))
+    t = jnp.linspace(0.0, 1.0, N_ROUNDING) ** 4
+    psi = an + (jnp.pi / 2 - an) * t  # the rounding's normal angle, flank to tip
+    for r, r_b, x in ((geom.r_p, geom.r_bp, stage.x_p), (geom.r_g, geom.r_bg, stage.x_g)):
+        at = geom.alpha_t
+        rho_f = r * jnp.sin(at) - (h_ff - x * mn) / jnp.sin(at)
+        # rack frame: rolling line y = r (pitch point (0, r)), datum y0 = r + x m_n; the tool
+        # tooth centred on x = 0, its right flank and rounding
+        y0 = r + x * mn
+        xc = jnp.pi * mn / 4 - h_ff * jnp.tan(an) - rho * jnp.cos(an)
+        yc = y0 - (ha0 - rho)
+        qx = (xc + rho * jnp.cos(psi)) / jnp.cos(beta)
+        qy = yc - rho * jnp.sin(psi)
+        nx, ny = jnp.cos(psi) * jnp.cos(beta), -jnp.sin(psi)
+        d = (qy - r) * nx / ny - qx  # rack travel at which the point is generated
+        phi = -d / r  # the gear's rotation then
+        cx = qx + d
+        px = jnp.cos(phi) * cx + jnp.sin(phi) * qy
+        py = -jnp.sin(phi) * cx + jnp.cos(phi) * qy
+        R = jnp.hypot(px, py)
+        theta = jnp.arctan2(px, py)  # from the tooth space's centre toward the flank
+        s_t = mn * (jnp.pi / 2 + 2 * x * jnp.tan(an)) / jnp.cos(beta)
+        half_space = (jnp.pi * mn / jnp.cos(beta) - s_t) / (2 * r)
+        a_R = jnp.arccos(jnp.clip(r_b / R, -1.0, 1.0))
+        depth = (theta - half_space - involute(a_R) + involute(at)) * R * jnp.cos(a_R)
+        cut = (R > r_b) & (depth > UNDERCUT_DEPTH)
+        roll = jnp.sqrt(jnp.maximum(R**2 - r_b**2, 0.0))
+        out.append(jnp.maximum(jnp.maximum(rho_f, 0.0), jnp.max(jnp.where(cut, roll, 0.0))))
+    return tuple(out)
+
+
 def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carrier=None, stage=None):
     """Reject impossible geometry (docs/model/geometry.md).
 
@@ -126,7 +183,9 @@ def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carri
     (returned; use it). Checks: tip radius above base radius, no interference at either
     gear (`L_AC > 0`: contact starts outside the pinion's base circle; `L_AD < L_AB`: it
     ends outside the gear's), transverse contact ratio >= 1, enough pairs tracked
-    (`n_pairs * p_bt >= L_CD + B`), finite values; with `stage`, teeth that are not
+    (`n_pairs * p_bt >= L_CD + B`), finite values; with `stage`, radial clearance
+    between each tip and the other gear's root circle, no tip-to-fillet (trochoid)
+    interference (contact starts above `form_roll` on both gears), and teeth that are not
     pointed (`tip_thickness` > 0).
     """
     mm = 1e3
@@ -156,6 +215,20 @@ def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carri
             checks.append((s_a <= 0.0, f"{name}: the {gear} teeth are pointed: tip thickness s_a = {fmt(s_a * mm)} mm "
                            "<= 0 (the flanks cross below the tip circle); reduce its addendum (h_a) or its profile "
                            "shift (x)"))
+        for gear, other, tip, root in (("pinion", "gear", geom.r_ag, geom.r_fp), ("gear", "pinion", geom.r_ap, geom.r_fg)):
+            checks.append((geom.a_w - tip - root <= 0.0,
+                           f"{name}: the {other} tip (r_a = {fmt(tip * mm)} mm) reaches the {gear} root circle (r_f = "
+                           f"{fmt(root * mm)} mm) at a centre distance of {fmt(geom.a_w * mm)} mm: radial clearance "
+                           f"{fmt((geom.a_w - tip - root) * mm)} mm <= 0; reduce the addendum (h_a) or deepen the "
+                           "tool (tool_addendum_coefficient)"))
+        f_p, f_g = form_roll(stage, geom)
+        sap_g = geom.L_AB - geom.L_AC - geom.L_CD
+        for gear, other, sap, f in (("pinion", "gear", geom.L_AC, f_p), ("gear", "pinion", sap_g, f_g)):
+            checks.append((sap < f, f"{name}: tip-to-fillet interference: the {other} tip meets the {gear} "
+                           f"{fmt(sap * mm)} mm along the line of action from its base circle, below the lowest "
+                           f"point of its involute at {fmt(f * mm)} mm (the fillet or undercut the tool leaves); "
+                           f"reduce the {other}'s addendum or tip radius, shift the {gear} (larger x) or give a "
+                           "smaller tool tip radius (tool_tip_radius_coefficient)"))
     for bad, msg in checks:
         carrier = check(bad, msg, carrier)
     return carrier
