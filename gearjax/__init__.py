@@ -57,6 +57,7 @@ from .model.modal import modes as modes  # noqa: E402
 from .model.simulate import Response as Response  # noqa: E402
 from .model.simulate import Settings as Settings  # noqa: E402
 from .model.simulate import SimulationError as SimulationError  # noqa: E402
+from .model.simulate import check_batch as check_batch  # noqa: E402
 from .model.simulate import Status as Status  # noqa: E402
 from .model.simulate import contact_summary as contact_summary  # noqa: E402
 from .model.simulate import simulate as simulate  # noqa: E402

@@ -153,6 +153,15 @@ def test_non_detections_are_one_sided(thesis):
     assert np.allclose(p.residuals(p.theta0()), [20 * np.log10(2.0), 0.0])
     p.model_a = [1.0, 0.2]  # 20 dB above the bound
     assert np.allclose(p.residuals(p.theta0()), [0.0, 20.0])
+    # marked upper bounds: at detect_ratio 1 a target at its floor is still one (a report's
+    # line below its floor), and one without a floor is bounded by its amplitude
+    rows[1] |= {"amplitude": 0.01, "upper_bound": True}
+    rows.append(rows[0] | {"stage": 2, "harmonic": 2, "amplitude": 0.3, "upper_bound": True})
+    del rows[2]["floor"]
+    p = Fixed(gb, targets_from_rows(rows), D, detect_ratio=1.0)
+    assert list(p.upper) == [False, True, True] and np.allclose(p.bound[1:], [0.01, 0.3])
+    p.model_a = [1.0, 0.001, 3.0]
+    assert np.allclose(p.residuals(p.theta0()), [0.0, 0.0, 20.0])
 
 
 @pytest.mark.slow

@@ -186,11 +186,17 @@ def test_invalid_traced_input_is_its_own_status(thesis):
     def run(w, throw=False):
         g = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, w)
         r = gj.simulate(g, op, duration=0.004, settle=0.0, throw=throw)
-        return r.sensor if throw else r.status  # under jit the check rides on the sensor signal
+        return r.sensor if throw else r  # under jit the check rides on the sensor signal
 
     L = float(gb.stages[0].geometry().L_CD)
-    got = jax.jit(jax.vmap(run))(jnp.array([0.0, np.nan, -1e-6, L, 0.01 * L]))
-    assert got.tolist() == [0, 3, 3, 3, 0]
+    batch = jax.jit(jax.vmap(run))(jnp.array([0.0, np.nan, -1e-6, L, 0.01 * L]))
+    assert batch.status.tolist() == [0, 3, 3, 3, 0]
+    # the batch names its failed points
+    with pytest.raises(gj.SimulationError, match=r"3 of 5 simulations of the batch failed: batch index 1: it was given "
+                       r"invalid input.*; batch index 2: .*; batch index 3: "):
+        gj.check_batch(batch)
+    ok = jax.tree.map(lambda x: x[::4], batch)
+    assert gj.check_batch(ok) is ok
     assert Status(3).name == "invalid_input"
     with pytest.raises(Exception, match="simulation failed: it was given invalid input: a traced parameter is NaN"):
         jax.block_until_ready(jax.jit(lambda w: run(w, throw=True))(jnp.nan))
@@ -367,3 +373,24 @@ def test_simulate_forms_agree_and_bad_form_is_named(thesis):
     np.testing.assert_allclose(np.asarray(a.sensor), np.asarray(b.sensor), rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="form = 'fast' is not known"):
         gj.simulate(gb, op, form="fast", **kw)
+
+
+def test_check_batch_names_the_failed_index_under_jit():
+    """Traced, `check_batch` names the first failed point of a batch (flat or nested) and
+    its failure; a batch with none passes its values through."""
+    from gearjax.model.simulate import Response
+
+    def response(status):
+        status = jnp.asarray(status)
+        z = jnp.zeros(status.shape + (4,))
+        return Response(z, z, z, z, z, z, jnp.zeros(status.shape + (2,)), jnp.zeros(status.shape + (3,)), status,
+                        fs=1.0)
+
+    checked = jax.jit(lambda st: gj.check_batch(response(st)).sensor)
+    assert float(jnp.sum(checked(jnp.zeros(6, int)))) == 0.0
+    with pytest.raises(Exception, match=r"simulation failed at batch index 4: it diverged"):
+        jax.block_until_ready(checked(jnp.array([0, 0, 0, 0, 1, 2])))
+    with pytest.raises(Exception, match=r"simulation failed at batch index 2: it hit max_steps"):
+        jax.block_until_ready(checked(jnp.array([0, 0, 2, 0, 1, 0])))
+    with pytest.raises(Exception, match=r"simulation failed at batch index \(1, 0\): it was given invalid input"):
+        jax.block_until_ready(checked(jnp.array([[0, 0, 0], [3, 1, 0]])))

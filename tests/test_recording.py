@@ -219,7 +219,8 @@ def test_spectrum_cli_reads_a_recording_in_the_simulate_layout(tmp_path, capsys)
           "--teeth", "20", "--harmonics", "2", "--json", "--plot", str(png)])
     rep = json.loads(capsys.readouterr().out)
     assert set(rep) == {"operating_point", "mesh_frequency_hz", "shaft_frequency_hz", "sideband_shaft_hz", "harmonics", "sidebands",
-                        "noise_floor", "units"}
+                        "unresolved_harmonics", "noise_floor", "units"}
+    assert rep["unresolved_harmonics"] == {}
     assert rep["harmonics"]["stage1"]["1"] == pytest.approx(1.0, rel=0.02)
     assert rep["harmonics"]["stage1"]["2"] == pytest.approx(0.3, rel=0.02)
     assert rep["sidebands"]["stage1"]["1"]["lower"] == pytest.approx(0.1, rel=0.05)

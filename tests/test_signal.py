@@ -355,3 +355,25 @@ def test_sidebands_the_window_cannot_resolve_are_not_values():
             assert sb["lower"] is None and sb["upper"] is None
             assert "1.25 frequency bins" in sb["unresolved"] and "1.6 times longer" in sb["unresolved"]
             assert "sidebands unresolved" in format_lines(rep, "x")
+
+
+def test_sidebands_under_their_harmonics_leakage_are_not_values():
+    """Resolved by the window but no stronger than the harmonic's Hann leakage there (the
+    sidelobe envelope 1/(pi d (d^2 - 1)) = 2.65e-3 at d = 5 bins), a sideband cannot be
+    told from that leakage: a record with none (reading 1e-17) and one with 0.1 % sidebands
+    give null with the level; 1 % sidebands are values, within 0.1 %. No floor needed."""
+    from gearjax.workflows.reports import format_lines, lines_report
+
+    fs, seconds = 20_000.0, 0.2
+    t = np.arange(int(seconds * fs)) / fs
+    env = 1 / (np.pi * 5 * 24)
+    for m, value in ((0.0, False), (0.002, False), (0.02, True)):
+        x = (1 + m * np.cos(2 * np.pi * 25 * t)) * np.cos(2 * np.pi * 1000 * t)
+        ml = gj.mesh_line_amplitudes(x, fs, [1000.0], [25.0], harmonics=(1,), sidebands=(1,), floor=False)
+        sb = lines_report(ml, [1000.0], [25.0], {}, "m/s^2", with_floor=False)["sidebands"]["stage1"]["1"]
+        if value:
+            assert sb == {"lower": pytest.approx(m / 2, rel=1e-3), "upper": pytest.approx(m / 2, rel=1e-3)}
+        else:
+            assert sb["lower"] is None and sb["upper"] is None
+            assert sb["below"] == {"lower": pytest.approx(env, rel=1e-3), "upper": pytest.approx(env, rel=1e-3)}
+            assert sb["unresolved"].startswith("lower: below the leakage of its harmonic (0.00265 m/s^2")

@@ -107,3 +107,49 @@ def test_bad_target_files(tmp_path):
     p.write_text(json.dumps({"targets": []}))
     with pytest.raises(TargetsError, match="no targets"):
         load_targets(p)
+
+
+def test_lines_below_their_floor_are_null_and_become_upper_bounds(tmp_path):
+    """A line at or below its noise floor is not a value in the report: null, with the
+    floor in the reason. As targets it is an upper bound at the floor (explicitly marked,
+    so it stays one whatever `detect_ratio`), and the fit bounds it at detect_ratio * floor
+    as before. A line just above its floor stays a value."""
+    from gearjax.workflows.reports import format_lines
+
+    h = jnp.array([[3.2, 1.4, 0.19], [0.37, 1.1, 1.5]])
+    s = jnp.stack([h * 1e-3, h * 2e-3], axis=-1)[:, :, None, :]
+    hf = h * 1e-4
+    hf = hf.at[1, 0].set(0.5)  # stage 2's 1x harmonic (0.37) under a floor of 0.5
+    sf = jnp.stack([h * 1.5e-3, h * 1.5e-3], axis=-1)[:, :, None, :]  # lower sidebands below, upper above
+    ml = MeshLines(h, s, hf, sf, h, s)
+    rep = lines_report(ml, [1435.5, 397.05], [24.75, 30.54, 6.73], {"speed_rpm": 1485.0, "load_nm": 316.0,
+                                                                    "oil_temp_c": 60.0}, "m/s^2")
+    assert rep["harmonics"]["stage2"]["1"] is None
+    assert rep["unresolved_harmonics"] == {"stage2": {"1": rep["unresolved_harmonics"]["stage2"]["1"]}}
+    assert rep["unresolved_harmonics"]["stage2"]["1"].startswith("below the noise floor (0.5 m/s^2)")
+    assert rep["harmonics"]["stage2"]["2"] == pytest.approx(1.1)
+    for st in ("stage1", "stage2"):
+        for i in ("1", "2", "3"):
+            sb = rep["sidebands"][st][i]
+            assert sb["lower"] is None and sb["upper"] == pytest.approx(float(h[int(st[-1]) - 1, int(i) - 1]) * 2e-3)
+            assert sb["unresolved"].startswith("lower: below the noise floor")
+    text = format_lines(rep, "x")
+    assert "1x f_m: <      0.5 [      0.5]" in text and "lower sideband <   0.0048 [   0.0048]" in text
+    p = tmp_path / "rep.json"
+    p.write_text(json.dumps(rep))
+    t = load_targets(p)
+    assert len(t) == 18
+    k = np.nonzero((t.stage == 2) & (t.harmonic == 1) & (t.sideband == 0))[0][0]
+    assert t.upper_bound[k] and t.amplitude[k] == 0.5 and t.floor[k] == 0.5
+    assert t.upper_bound.sum() == 1 + 6  # the harmonic and every lower sideband
+    assert not t.upper_bound[(t.sideband == 1)].any()
+
+
+def test_upper_bound_key_in_tables(tmp_path):
+    c = tmp_path / "t.csv"
+    c.write_text("speed_rpm,load_nm,oil_temp_c,stage,harmonic,sideband,amplitude,upper_bound\n"
+                 "1485,316,60,1,1,0,1.4,false\n1485,316,60,1,1,-1,0.01,true\n")
+    assert load_targets(c).upper_bound.tolist() == [False, True]
+    c.write_text("speed_rpm,load_nm,oil_temp_c,stage,harmonic,sideband,amplitude,upper_bound\n1485,316,60,1,1,0,1.4,maybe\n")
+    with pytest.raises(TargetsError, match=r"t.csv: target 1: upper_bound = 'maybe' must be true or false"):
+        load_targets(c)

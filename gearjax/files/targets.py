@@ -12,12 +12,15 @@ sideband j (0 = the harmonic itself, -k / +k = the k-th lower / upper sideband
 - `{"targets": [{"speed_rpm", "load_nm", "oil_temp_c", "stage", "harmonic", "sideband",
   "amplitude", "uncertainty_db"?}, ...]}`;
 - CSV with the header `speed_rpm,load_nm,oil_temp_c,stage,harmonic,sideband,amplitude`
-  and optionally `uncertainty_db`, `floor`.
+  and optionally `uncertainty_db`, `floor`, `upper_bound`.
 
 `floor` (optional, > 0, units of the amplitude) is the level below which the line cannot
 be told from noise or from the leakage of a neighbouring line (a report's `noise_floor`
 fills it in). A target below `detect_ratio` times its floor is a non-detection and the fit
-uses it as an upper bound only (`gearjax.workflows.calibrate.Problem`).
+uses it as an upper bound only (`gearjax.workflows.calibrate.Problem`). `upper_bound`
+(optional, true / false) says so explicitly: the line lies below `amplitude`. A report's
+line that is null because it lies below its floor (or below its harmonic's window leakage)
+becomes such a target, at that level.
 
 Every problem raises `TargetsError` naming the file, the entry and what is allowed.
 """
@@ -34,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 ROW_KEYS = ("speed_rpm", "load_nm", "oil_temp_c", "stage", "harmonic", "sideband", "amplitude")
-OPTIONAL_KEYS = ("uncertainty_db", "floor")
+OPTIONAL_KEYS = ("uncertainty_db", "floor", "upper_bound")
 DEFAULT_UNCERTAINTY_DB = 1.0
 
 
@@ -57,10 +60,13 @@ class Targets:
     uncertainty_db: np.ndarray
     source: str = ""
     floor: np.ndarray | None = None  # (N,), NaN where not known
+    upper_bound: np.ndarray | None = None  # (N,) True: the amplitude only bounds the line from above
 
     def __post_init__(self):
         if self.floor is None:
             object.__setattr__(self, "floor", np.full(len(self.amplitude), np.nan))
+        if self.upper_bound is None:
+            object.__setattr__(self, "upper_bound", np.zeros(len(self.amplitude), bool))
 
     def __len__(self):
         return len(self.amplitude)
@@ -100,6 +106,12 @@ def _validate_row(r: dict, where: str):
         if not (math.isfinite(fl) and fl > 0):
             raise TargetsError(f"{where}: floor = {r['floor']!r} must be a finite number > 0 (or left out)")
     vals["floor"] = math.nan if fl is None else fl
+    ub = r.get("upper_bound", False)
+    if isinstance(ub, str) and ub.strip().lower() in ("true", "false"):  # CSV
+        ub = ub.strip().lower() == "true"
+    if not isinstance(ub, bool):
+        raise TargetsError(f"{where}: upper_bound = {ub!r} must be true or false (or left out)")
+    vals["upper_bound"] = ub
     if vals["stage"] not in (1.0, 2.0):
         raise TargetsError(f"{where}: stage = {r['stage']!r} is not allowed: the model has stages 1 and 2")
     h, sb = vals["harmonic"], vals["sideband"]
@@ -118,7 +130,8 @@ def targets_from_rows(rows, source: str = "targets") -> Targets:
     """Build and validate a `Targets` from dicts with the keys of the module docstring."""
     if not rows:
         raise TargetsError(f"{source}: no targets")
-    ops, op_index, cols = [], [], {k: [] for k in ("stage", "harmonic", "sideband", "amplitude", "floor", "unc")}
+    ops, op_index, cols = [], [], {k: [] for k in ("stage", "harmonic", "sideband", "amplitude", "floor", "unc",
+                                                   "upper_bound")}
     seen = {}
     for n, r in enumerate(rows):
         vals, unc = _validate_row(r, f"{source}: target {n + 1}")
@@ -132,12 +145,12 @@ def targets_from_rows(rows, source: str = "targets") -> Targets:
         if op not in ops:
             ops.append(op)
         op_index.append(ops.index(op))
-        for k in ("stage", "harmonic", "sideband", "amplitude", "floor"):
+        for k in ("stage", "harmonic", "sideband", "amplitude", "floor", "upper_bound"):
             cols[k].append(vals[k])
         cols["unc"].append(unc)
     return Targets(np.array(ops), np.array(op_index), np.array(cols["stage"], int), np.array(cols["harmonic"], int),
                    np.array(cols["sideband"], int), np.array(cols["amplitude"]), np.array(cols["unc"]), source,
-                   np.array(cols["floor"], float))
+                   np.array(cols["floor"], float), np.array(cols["upper_bound"], bool))
 
 
 def rows_from_report(report: dict, where: str, load_nm=None, oil_temp_c=None, uncertainty_db=None) -> list:
@@ -161,25 +174,37 @@ def rows_from_report(report: dict, where: str, load_nm=None, oil_temp_c=None, un
     def floor(v):
         return {} if v is None else {"floor": v}
 
+    def row(stage, i, sideband, a, fl, what):
+        base = {"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage, "harmonic": int(i),
+                "sideband": sideband, **extra}
+        if a is not None:
+            return base | {"amplitude": a, **floor(fl)}
+        if fl is None:  # null without a floor: nothing to bound it by
+            warnings.warn(f"{where}: stage {stage} harmonic {i}: no {what} target, the report has no value and no "
+                          "floor for it", stacklevel=3)
+            return None
+        # below its floor (or its harmonic's leakage): the report has no value, only that the
+        # line lies under that level
+        return base | {"amplitude": fl, "floor": fl, "upper_bound": True}
+
     for st, hs in report["harmonics"].items():
         if not st.startswith("stage"):
             raise TargetsError(f"{where}: unknown harmonics key {st!r} (expected 'stage1', 'stage2')")
         stage = int(st[5:])
         for i, a in hs.items():
-            rows.append({"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage, "harmonic": int(i),
-                         "sideband": 0, "amplitude": a, **extra, **floor((nf_h.get(st) or {}).get(i))})
+            rows.append(row(stage, i, 0, a, (nf_h.get(st) or {}).get(i), "harmonic"))
             sb = report["sidebands"].get(st, {}).get(i)
-            if sb is not None and sb.get("lower") is None:  # unresolved by the report's window: no target
+            if sb is not None and str(sb.get("unresolved", "")).startswith("unresolved"):  # the report's window
                 warnings.warn(f"{where}: stage {stage} harmonic {i}: no sideband targets, the report has them "
-                              f"{sb.get('unresolved', 'unresolved')}", stacklevel=2)
+                              f"{sb['unresolved']}", stacklevel=2)
                 continue
             if sb is not None:
                 sb_f = (nf_s.get(st) or {}).get(i) or {}
+                lv = sb.get("below") or {}
                 for side, sign in (("lower", -1), ("upper", 1)):
-                    rows.append({"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp, "stage": stage,
-                                 "harmonic": int(i), "sideband": sign, "amplitude": sb[side], **extra,
-                                 **floor(sb_f.get(side))})
-    return rows
+                    fl = sb_f.get(side) if sb.get(side) is not None else lv.get(side, sb_f.get(side))
+                    rows.append(row(stage, i, sign, sb.get(side), fl, f"{side} sideband"))
+    return [r for r in rows if r is not None]
 
 
 def load_targets(path, *, load_nm=None, oil_temp_c=None, uncertainty_db=None) -> Targets:

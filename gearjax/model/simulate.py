@@ -298,13 +298,60 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
                 raise SimulationError(f"simulation with solver={solver!r}, dt={dt:g} s, max_steps={max_steps} "
                                       f"to t={settle + duration:g} s {code.message}")
         else:
-            # one check per failure, so the message says which (under vmap: of some point of the
-            # batch; with throw=False, Response.status says it point by point)
+            # one check per failure, so the message says which. Under vmap a point does not know
+            # its index: `check_batch` on the batch of throw=False runs names it
             sensor = resp.sensor
             for code in (Status.invalid_input, Status.diverged, Status.max_steps):
-                sensor = eqx.error_if(sensor, resp.status == int(code), f"simulation failed: it {code.message}")
+                sensor = eqx.error_if(sensor, resp.status == int(code), f"simulation failed: it {code.message} (under "
+                                      "jax.vmap: simulate with throw=False and pass the batch to gj.check_batch to "
+                                      "have the failed batch index named)")
             resp = eqx.tree_at(lambda r: r.sensor, resp, sensor)
     return resp
+
+
+# beyond this many batch points `check_batch` names the failure but not the index (its
+# traced check holds one message per point and failure kind)
+MAX_NAMED_POINTS = 100_000
+
+
+def check_batch(response: Response) -> Response:
+    """A batched `Response` (from `jax.vmap` of `simulate(..., throw=False)`) that raises a
+    `SimulationError` naming the first failed batch index and why, or is returned as it is.
+
+    Eagerly it raises at once, listing every failed index (up to 10) with its reason.
+    Under `jit` the check is traced (`eqx.branched_error_if`), with one static message per
+    batch point and failure kind, so it names the index of the first failure; a batch of
+    more than `MAX_NAMED_POINTS` points says only what failed. `simulate(throw=True)`
+    under `vmap` cannot name the index, as a point of the batch does not know it.
+    """
+    status = response.status
+    shape = tuple(np.shape(status))
+    codes = (Status.invalid_input, Status.diverged, Status.max_steps)
+    if V.is_concrete(status):
+        st = np.asarray(status)
+        bad = np.argwhere(st != 0)
+        if len(bad):
+            where = [f"batch index {tuple(int(i) for i in b) if len(b) > 1 else int(b[0])}: it "
+                     f"{Status(int(st[tuple(b)])).message}" for b in bad[:10]]
+            more = f" (and {len(bad) - 10} more)" if len(bad) > 10 else ""
+            raise SimulationError(f"{len(bad)} of {st.size} simulations of the batch failed{more}: " + "; ".join(where))
+        return response
+    n = int(np.prod(shape)) if shape else 1
+    flat = jnp.reshape(status, (-1,))
+    if n > MAX_NAMED_POINTS:
+        sensor = response.sensor
+        for code in codes:
+            sensor = eqx.error_if(sensor, jnp.any(flat == int(code)),
+                                  f"simulation failed at some point of a batch of {n}: it {code.message}")
+        return eqx.tree_at(lambda r: r.sensor, response, sensor)
+    failed = flat != 0
+    first = jnp.argmax(failed)
+    kind = jnp.argmax(jnp.stack([flat[first] == int(c) for c in codes]))
+    msgs = [f"simulation failed at batch index "
+            f"{tuple(int(i) for i in np.unravel_index(k, shape)) if len(shape) > 1 else k}: it {c.message}"
+            for k in range(n) for c in codes]
+    sensor = eqx.branched_error_if(response.sensor, jnp.any(failed), first * len(codes) + kind, msgs)
+    return eqx.tree_at(lambda r: r.sensor, response, sensor)
 
 
 def _setup(gearbox, op, y0_offset, init):

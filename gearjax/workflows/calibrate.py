@@ -12,7 +12,8 @@ few forward runs); `method="adam"` or `"lbfgs"` use optax on the same loss.
 Lines that are not detected. A target below `detect_ratio` (default 2, 6 dB) times its
 floor is not a measurement of the line but an upper bound on it, and enters the loss one
 sided: `r = max(0, 20 log10 A_model - 20 log10 A_bound) / sigma_dB`, `A_bound =
-detect_ratio * floor`. The floor is the target's `floor` (e.g. a report's `noise_floor`)
+detect_ratio * floor`; a target marked `upper_bound` is one too, bounded by the larger of its
+amplitude and `detect_ratio * floor`. The floor is the target's `floor` (e.g. a report's `noise_floor`)
 and, for a sideband `i f_m +- k f_r` whose harmonic `i f_m` is also a target, the Hann
 leakage envelope of that measured harmonic at the model's analysis window
 (`spectrum.hann_sidelobe(k f_r * duration)`): the model's line estimator cannot resolve a
@@ -114,8 +115,12 @@ class Problem:
         self.detect_ratio = float(detect_ratio)
         self.floor = self._floors()
         with np.errstate(invalid="ignore"):
-            self.upper = np.asarray(t.amplitude < self.detect_ratio * self.floor)
-        self.bound = np.where(self.upper, self.detect_ratio * np.nan_to_num(self.floor, nan=0.0), np.nan)
+            below = np.asarray(t.amplitude < self.detect_ratio * self.floor)
+        explicit = np.asarray(t.upper_bound, bool)
+        self.upper = below | explicit
+        # a bound from the floor where one is known, else the target's own amplitude
+        fl = np.where(np.isfinite(self.floor), self.detect_ratio * np.nan_to_num(self.floor, nan=0.0), 0.0)
+        self.bound = np.where(self.upper, np.maximum(fl, np.where(explicit, t.amplitude, 0.0)), np.nan)
 
     def _floors(self):
         """Per target: the larger of its given floor and, for a sideband, the Hann leakage

@@ -27,16 +27,31 @@ def plot_lines(path, spectrum, rep: dict, title: str):
     fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
     ax.semilogy(f[keep], amp[keep], lw=0.6, color="0.35", label="amplitude spectrum")
     colours = ("tab:red", "tab:blue")
+    nf = rep["noise_floor"]
+    below = {"label": "below its noise floor (drawn at the floor)"}
+
+    def mark_floor(f, level):  # a line the analysis cannot tell from noise: its floor, not a value
+        ax.plot(f, level, "x", color="0.5", ms=5, **below)
+        below.pop("label", None)
+
     for j, key in enumerate(rep["harmonics"]):
-        fm, fr = rep["mesh_frequency_hz"][j], rep["shaft_frequency_hz"][j]
+        fm = rep["mesh_frequency_hz"][j]
+        fr = rep.get("sideband_shaft_hz", rep["shaft_frequency_hz"])[j]
         for i, a in rep["harmonics"][key].items():
             fi = int(i) * fm
-            ax.plot(fi, a, "v", color=colours[j % 2], ms=7, label=f"stage {j + 1}: i f_m" if i == "1" else None)
+            if a is None:
+                mark_floor(fi, nf["harmonics"][key][i])
+            else:
+                ax.plot(fi, a, "v", color=colours[j % 2], ms=7, label=f"stage {j + 1}: i f_m" if i == "1" else None)
             sb = rep["sidebands"][key][i]
-            if sb["lower"] is None:  # unresolved by the window: no value to mark
+            if sb.get("unresolved", "").startswith("unresolved: the sidebands lie"):  # the window: nothing to mark
                 continue
-            ax.plot([fi - fr, fi + fr], [sb["lower"], sb["upper"]], "o", mfc="none", color=colours[j % 2], ms=5,
-                    label=f"stage {j + 1}: i f_m +- f_r" if i == "1" else None)
+            for side, f in (("lower", fi - fr), ("upper", fi + fr)):
+                if sb[side] is None:
+                    mark_floor(f, nf["sidebands"][key][i][side])
+                else:
+                    ax.plot(f, sb[side], "o", mfc="none", color=colours[j % 2], ms=5,
+                            label=f"stage {j + 1}: i f_m +- f_r" if (i, side) == ("1", "lower") else None)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel(f"amplitude ({rep['units']})")
     ax.set_title(title, fontsize=9)

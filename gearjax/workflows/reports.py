@@ -38,9 +38,15 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
     """The JSON layout shared by `gearjax simulate` and `gearjax spectrum`: harmonic and
     first-order sideband amplitudes of each stage, and the noise floor next to each line
     (`gearjax.signal.spectrum.MeshLines`, one sideband order; null when `with_floor` is False).
-    Sidebands the analysis window does not resolve (`MeshLines.sideband_bins` below
-    `RESOLVED_BINS`) are null, with the reason under "unresolved", never a value."""
-    from ..signal.spectrum import RESOLVED_BINS
+
+    A line the analysis cannot tell from noise is null, never a value, with the reason:
+    sidebands the window does not resolve (`MeshLines.sideband_bins` below
+    `RESOLVED_BINS`); when the floor is known, any line at or below its noise floor (the
+    same estimator reads noise that high); and a sideband at or below its harmonic's
+    leakage (the harmonic times `hann_sidelobe` at the sideband's distance in bins). A
+    sideband's reason is under its "unresolved" and the level it lies under under
+    "below"; a harmonic's reason under the report's "unresolved_harmonics"."""
+    from ..signal.spectrum import RESOLVED_BINS, hann_sidelobe
 
     harm, side = np.asarray(lines.harmonics), np.asarray(lines.sidebands)
     hf, sf = np.asarray(lines.harmonic_floor), np.asarray(lines.sideband_floor)
@@ -53,25 +59,59 @@ def lines_report(lines, mesh_frequency_hz, shaft_frequency_hz, operating_point: 
                              f"Hann window separates lines only {RESOLVED_BINS:g} bins apart; analyse a window at least "
                              f"{RESOLVED_BINS / bins[j]:.3g} times longer")
 
-    def per_stage(h, s):
-        def sides(j, i):
+    def below(a, f, leak=0.0, h=1.0):  # why a line is not a value: at or below its floor, or its harmonic h's leakage
+        f = f if with_floor and np.isfinite(f) and f > 0 else 0.0
+        if f >= leak and f > 0 and not a > f:
+            return (f"below the noise floor ({f:.3g} {units}): the line cannot be told from noise or from a stronger "
+                    "line's leakage; a longer record lowers the floor")
+        if leak > f and not a > leak:
+            return (f"below the leakage of its harmonic ({leak:.3g} {units}, the Hann window's sidelobe envelope "
+                    f"{leak / max(h, 1e-300):.2g} of it): the line cannot be told from that leakage; a "
+                    "longer window lowers it")
+        return None
+
+    harmonics, sidebands, why_h = {}, {}, {}
+    for j in range(S):
+        st = f"stage{j + 1}"
+        harmonics[st], sidebands[st] = {}, {}
+        for i in range(n_h):
+            k = str(i + 1)
+            why = below(harm[j, i], hf[j, i])
+            harmonics[st][k] = None if why else float(harm[j, i])
+            if why:
+                why_h.setdefault(st, {})[k] = why
             if j in unresolved:
-                return {"lower": None, "upper": None, "unresolved": unresolved[j]}
-            return {"lower": float(s[j, i, 0, 0]), "upper": float(s[j, i, 0, 1])}
+                sidebands[st][k] = {"lower": None, "upper": None, "unresolved": unresolved[j]}
+                continue
+            leak = float(harm[j, i]) * float(hann_sidelobe(bins[j])) if bins is not None else 0.0
+            sb, reasons, levels = {}, [], {}
+            for n, side_name in enumerate(("lower", "upper")):
+                w = below(side[j, i, 0, n], sf[j, i, 0, n], leak, float(harm[j, i]))
+                sb[side_name] = None if w else float(side[j, i, 0, n])
+                if w:
+                    reasons.append(f"{side_name}: {w}")
+                    fl = float(sf[j, i, 0, n]) if with_floor and np.isfinite(sf[j, i, 0, n]) else 0.0
+                    levels[side_name] = max(fl, leak)
+            if reasons:
+                sb["unresolved"] = "; ".join(reasons)
+                sb["below"] = levels
+            sidebands[st][k] = sb
 
+    def floors(h, s):
         return ({f"stage{j + 1}": {str(i + 1): float(h[j, i]) for i in range(n_h)} for j in range(S)},
-                {f"stage{j + 1}": {str(i + 1): sides(j, i) for i in range(n_h)} for j in range(S)})
+                {f"stage{j + 1}": {str(i + 1): {"lower": float(s[j, i, 0, 0]), "upper": float(s[j, i, 0, 1])}
+                                   for i in range(n_h)} for j in range(S)})
 
-    h, sb = per_stage(harm, side)
-    h_f, sb_f = per_stage(hf, sf) if with_floor else (None, None)
+    h_f, sb_f = floors(hf, sf) if with_floor else (None, None)
     return {
         "operating_point": operating_point,
         "mesh_frequency_hz": [float(f) for f in np.asarray(mesh_frequency_hz)],
         "shaft_frequency_hz": [float(f) for f in np.asarray(shaft_frequency_hz)],
         "sideband_shaft_hz": [float(f) for f in np.asarray(
             shaft_frequency_hz if sideband_shaft_hz is None else sideband_shaft_hz)][:S],
-        "harmonics": h,
-        "sidebands": sb,
+        "harmonics": harmonics,
+        "sidebands": sidebands,
+        "unresolved_harmonics": why_h,
         "noise_floor": {"harmonics": h_f, "sidebands": sb_f},
         "units": units,
     }
@@ -94,27 +134,37 @@ def mesh_report(response, op_human: dict, sideband_shafts=(0, 1)) -> dict:
 
 def format_lines(rep: dict, what: str) -> str:
     """The text table of a `lines_report`: each line's amplitude of `what`, with its
-    noise floor in brackets."""
+    noise floor in brackets; a line that is not a value reads "< X", X the level it lies
+    under (its floor, or its harmonic's leakage), and sidebands the window does not resolve
+    say so."""
     out = []
+    nf = rep["noise_floor"]
     for j, key in enumerate(rep["harmonics"]):
         fm = rep["mesh_frequency_hz"][j]
         out.append(f"stage {j + 1}: f_m = {fm:.2f} Hz, sidebands at +- {rep['sideband_shaft_hz'][j]:.3f} Hz   amplitudes of "
               f"{what} ({rep['units']}), noise floor in brackets")
         for i, a in rep["harmonics"][key].items():
             sb = rep["sidebands"][key][i]
-            nf = rep["noise_floor"]
 
-            def fmt(key2, side=None, key=key, i=i, nf=nf):
+            def fmt(key2, side=None, key=key, i=i):
                 if nf[key2] is None:
                     return "      n/a"
                 v = nf[key2][key][i]
                 return f"{(v if side is None else v[side]):9.3g}"
 
-            if sb["lower"] is None:
-                out.append(f"  {i}x f_m: {a:10.4g} [{fmt('harmonics')}]   sidebands {sb['unresolved']}")
+            def val(v, level):  # a line that is not a value: the level it lies under
+                return f"<{level:9.3g}" if v is None else f"{v:10.4g}"
+
+            lv = sb.get("below", {})
+            head = f"  {i}x f_m: {val(a, nf['harmonics'][key][i] if a is None else 0)} [{fmt('harmonics')}]"
+            if sb.get("unresolved", "").startswith("unresolved: the sidebands lie"):  # the window
+                out.append(f"{head}   sidebands {sb['unresolved']}")
                 continue
-            out.append(f"  {i}x f_m: {a:10.4g} [{fmt('harmonics')}]   lower sideband {sb['lower']:10.4g} "
-                  f"[{fmt('sidebands', 'lower')}]   upper sideband {sb['upper']:10.4g} [{fmt('sidebands', 'upper')}]")
+            out.append(f"{head}   lower sideband {val(sb['lower'], lv.get('lower'))} [{fmt('sidebands', 'lower')}]   "
+                       f"upper sideband {val(sb['upper'], lv.get('upper'))} [{fmt('sidebands', 'upper')}]")
+        if any(sb.get("below") for sb in rep["sidebands"][key].values()) or rep.get("unresolved_harmonics", {}).get(key):
+            out.append("  (< X: the line lies below X, its noise floor or its harmonic's window leakage, and is not "
+                       "a value)")
     return "\n".join(out)
 
 
