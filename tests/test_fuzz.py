@@ -174,9 +174,9 @@ JSON_ANY = st.recursive(st.one_of(st.none(), st.booleans(), st.floats(allow_nan=
 @_settings(EXAMPLES["targets"])
 @given(doc=st.one_of(
     JSON_ANY,
-    st.lists(st.fixed_dictionaries({}, optional={k: ANY_VALUE for k in (*ROW_KEYS, "uncertainty_db", "floor")}),
+    st.lists(st.fixed_dictionaries({}, optional={k: ANY_VALUE for k in (*ROW_KEYS, "uncertainty_db", "floor", "upper_bound")}),
              max_size=3).map(lambda rows: {"targets": rows}),
-    st.lists(st.builds(lambda k, v: GOOD_ROW | {k: v}, st.sampled_from([*ROW_KEYS, "uncertainty_db", "floor"]),
+    st.lists(st.builds(lambda k, v: GOOD_ROW | {k: v}, st.sampled_from([*ROW_KEYS, "uncertainty_db", "floor", "upper_bound"]),
                        ANY_VALUE), min_size=1, max_size=3).map(lambda rows: {"targets": rows}),
 ))
 def test_target_files(doc):
