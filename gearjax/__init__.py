@@ -40,6 +40,7 @@ from .model.faults import with_wear as with_wear  # noqa: E402
 from .model.friction import ConstantFriction as ConstantFriction  # noqa: E402
 from .model.friction import NoFriction as NoFriction  # noqa: E402
 from .model.friction import Oil as Oil  # noqa: E402
+from .model.friction import oil_grade as oil_grade  # noqa: E402
 from .model.friction import XuKahramanEHL as XuKahramanEHL  # noqa: E402
 from .model.friction import xu_kahraman_mu as xu_kahraman_mu  # noqa: E402
 from .model.gearbox import DOF_NAMES as DOF_NAMES  # noqa: E402

@@ -223,3 +223,35 @@ def test_the_gearbox_file_can_allow_implausible_values(tmp_path):
         with pytest.raises(gj.files.gearbox_file.GearboxFileError,
                            match=rf"\[top level\] allow_implausible = .* is invalid: expected true or false"):
             gj.load_gearbox(ok)
+
+
+def test_oil_grades_are_data(tmp_path):
+    """The four grades of thesis Table 4-5 by name: their Walther lines pass through the
+    table's viscosities at 40 and 100 degC (to 0.5 %, the acceptance; they agree to 1e-12)
+    and their densities are its specific gravities. In a gearbox file `grade` gives the
+    values, keys beside it override them, and a file needs a grade or all three values."""
+    table = {"VG100EP": (100, 10.95, 0.885), "VG320EP": (320, 23.5, 0.901), "VG650EP": (650, 49.5, 0.918),
+             "VG1000EP": (1000, 71.0, 0.927)}
+    for name, (n40, n100, sg) in table.items():
+        oil = gj.oil_grade(name)
+        assert float(oil.kinematic_viscosity(313.15)) * 1e6 == pytest.approx(n40, rel=1e-12)
+        assert float(oil.kinematic_viscosity(373.15)) * 1e6 == pytest.approx(n100, rel=1e-12)
+        assert float(oil.density15) == pytest.approx(sg * 1e3, rel=1e-12)
+        gb, _ = gj.load_gearbox(values={"oil_grade": name})
+        assert float(gb.oil.nu40) == float(oil.nu40) and float(gb.oil.nu100) == float(oil.nu100)
+    assert gj.oil_grade("vg 320 ep") == gj.load_gearbox()[0].oil  # the thesis oil, by its grade
+    # docs/model/friction.md's table of dynamic viscosities (60 degC)
+    for name, eta in (("VG100EP", 33.9), ("VG320EP", 93.5), ("VG650EP", 201.3), ("VG1000EP", 305.7)):
+        assert round(float(gj.oil_grade(name).dynamic_viscosity(333.15)) * 1e3, 1) == eta
+    gb, _ = gj.load_gearbox(values={"oil_grade": "VG1000EP", "oil_density_15c_kg_per_l": 0.95})
+    assert float(gb.oil.nu40) == pytest.approx(1000e-6) and float(gb.oil.density15) == pytest.approx(950.0)
+    with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=r"\[oil\] oil grade 'VG68' is not known; known "
+                       r"grades: VG100EP, VG320EP, VG650EP, VG1000EP"):
+        gj.load_gearbox(values={"oil_grade": "VG68"})
+    text = gj.files.gearbox_file.default_gearbox_path().read_text().replace('grade = "VG320EP"', "viscosity_40c_cst = 320.0")
+    f = tmp_path / "oil.toml"
+    f.write_text(text)
+    with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=r"oil.toml: \[oil\] needs a grade .* or all of "
+                       r"viscosity_40c_cst, viscosity_100c_cst, density_15c_kg_per_l; missing viscosity_100c_cst, "
+                       r"density_15c_kg_per_l"):
+        gj.load_gearbox(f)

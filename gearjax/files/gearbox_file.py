@@ -19,6 +19,7 @@ import numpy as np
 from .. import parameters
 from ..model.dynamics import friction_model
 from ..model.faults import ToothBreakage
+from ..model.friction import OIL_GRADES, oil_grade
 from ..model.friction import Oil
 from ..model.gearbox import TRANSLATION_NAMES, Bearing, Gearbox, GearStage, Motor, OperatingPoint, Sensor, Shaft
 from ..model.stiffness import iso6336_stiffness
@@ -251,11 +252,28 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
 
     motor = Motor(inertia=float(sec("motor", "inertia_kgm2")), bandwidth=float(sec("motor", "controller_bandwidth_hz")),
                   zeta=float(sec("motor", "controller_damping")))
-    oil = Oil(nu40=sec("oil", "viscosity_40c_cst"), nu100=sec("oil", "viscosity_100c_cst"),
-              density15=sec("oil", "density_15c_kg_per_l"), expansion=float(sec("oil", "thermal_expansion_per_k")))
+    oi = data.get("oil", {})
+    keys = ("viscosity_40c_cst", "viscosity_100c_cst", "density_15c_kg_per_l")
+    if "grade" in oi:
+        try:
+            base = oil_grade(oi["grade"])
+        except ValueError as e:
+            raise GearboxFileError(f"{path}: [oil] {e}") from None
+        got = dict(zip(keys, (base.nu40, base.nu100, base.density15)))
+    else:
+        missing = [k for k in keys if k not in oi]
+        if missing:
+            raise GearboxFileError(f"{path}: [oil] needs a grade ({', '.join(OIL_GRADES)}) or all of {', '.join(keys)}; "
+                                   f"missing {', '.join(missing)}")
+        got = {}
+    for k in keys:
+        if k in oi:
+            got[k] = sec("oil", k)
+    oil = Oil(nu40=got[keys[0]], nu100=got[keys[1]], density15=got[keys[2]],
+              expansion=float(sec("oil", "thermal_expansion_per_k")))
     if oil.nu100 >= oil.nu40:
-        oi = data["oil"]
-        raise GearboxFileError(f"{path}: [oil] viscosity_100c_cst = {oi['viscosity_100c_cst']} must be below viscosity_40c_cst = {oi['viscosity_40c_cst']}")
+        raise GearboxFileError(f"{path}: [oil] viscosity_100c_cst = {oil.nu100 * 1e6:g} must be below "
+                               f"viscosity_40c_cst = {oil.nu40 * 1e6:g}")
     try:
         friction = friction_model(sec("friction", "model"), mu=float(sec("friction", "constant_mu")),
                                   v_eps=float(sec("friction", "smoothing_speed_m_per_s")))

@@ -26,6 +26,27 @@ PH_MIN = 1e6  # Pa: floor of the Hertz pressure (unloaded contact)
 VE_MIN = 1e-3  # m/s: floor of the entrainment speed (V_e^b6 with b6 < 0)
 
 
+# The thesis's four oil grades (thesis Table 4-5): kinematic viscosity at 40 and 100 degC
+# (cSt) and specific gravity, taken as the density at 15 degC (kg/l)
+OIL_GRADES = {
+    "VG100EP": (100.0, 10.95, 0.885),
+    "VG320EP": (320.0, 23.5, 0.901),
+    "VG650EP": (650.0, 49.5, 0.918),
+    "VG1000EP": (1000.0, 71.0, 0.927),
+}
+
+
+def oil_grade(name: str) -> "Oil":
+    """The `Oil` of a named grade of `OIL_GRADES` (thesis Table 4-5: ISO VG 100, 320, 650,
+    1000 EP). **Raises** `ValueError` for another name, listing them."""
+    key = str(name).replace(" ", "").replace("-", "").upper()
+    if key not in OIL_GRADES:
+        raise ValueError(f"oil grade {name!r} is not known; known grades: {', '.join(OIL_GRADES)} (or give "
+                         "viscosity_40c_cst, viscosity_100c_cst and density_15c_kg_per_l)")
+    nu40, nu100, sg = OIL_GRADES[key]
+    return Oil(nu40=nu40 * 1e-6, nu100=nu100 * 1e-6, density15=sg * 1e3)
+
+
 class Oil(eqx.Module):
     """Lubricant described by two catalogue points (ASTM D341 / Walther).
 
