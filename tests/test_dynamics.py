@@ -394,3 +394,12 @@ def test_check_batch_names_the_failed_index_under_jit():
         jax.block_until_ready(checked(jnp.array([0, 0, 2, 0, 1, 0])))
     with pytest.raises(Exception, match=r"simulation failed at batch index \(1, 0\): it was given invalid input"):
         jax.block_until_ready(checked(jnp.array([[0, 0, 0], [3, 1, 0]])))
+    # a batch too large for one message per point says what failed, not where
+    import gearjax.model.simulate as S
+
+    old, S.MAX_NAMED_POINTS = S.MAX_NAMED_POINTS, 4
+    try:
+        with pytest.raises(Exception, match=r"simulation failed at some point of a batch of 6: it diverged"):
+            jax.block_until_ready(jax.jit(lambda st: gj.check_batch(response(st)).sensor)(jnp.array([0, 0, 0, 0, 1, 0])))
+    finally:
+        S.MAX_NAMED_POINTS = old
