@@ -40,8 +40,8 @@ from .model.faults import with_wear as with_wear  # noqa: E402
 from .model.friction import ConstantFriction as ConstantFriction  # noqa: E402
 from .model.friction import NoFriction as NoFriction  # noqa: E402
 from .model.friction import Oil as Oil  # noqa: E402
-from .model.friction import oil_grade as oil_grade  # noqa: E402
 from .model.friction import XuKahramanEHL as XuKahramanEHL  # noqa: E402
+from .model.friction import oil_grade as oil_grade  # noqa: E402
 from .model.friction import xu_kahraman_mu as xu_kahraman_mu  # noqa: E402
 from .model.gearbox import DOF_NAMES as DOF_NAMES  # noqa: E402
 from .model.gearbox import Bearing as Bearing  # noqa: E402
@@ -58,8 +58,8 @@ from .model.modal import modes as modes  # noqa: E402
 from .model.simulate import Response as Response  # noqa: E402
 from .model.simulate import Settings as Settings  # noqa: E402
 from .model.simulate import SimulationError as SimulationError  # noqa: E402
-from .model.simulate import check_batch as check_batch  # noqa: E402
 from .model.simulate import Status as Status  # noqa: E402
+from .model.simulate import check_batch as check_batch  # noqa: E402
 from .model.simulate import contact_summary as contact_summary  # noqa: E402
 from .model.simulate import simulate as simulate  # noqa: E402
 from .model.stiffness import ContactLineStiffness as ContactLineStiffness  # noqa: E402

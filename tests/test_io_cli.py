@@ -221,7 +221,7 @@ def test_the_gearbox_file_can_allow_implausible_values(tmp_path):
     for v in ('"yes"', "1"):
         ok.write_text(f"allow_implausible = {v}\n" + text)
         with pytest.raises(gj.files.gearbox_file.GearboxFileError,
-                           match=rf"\[top level\] allow_implausible = .* is invalid: expected true or false"):
+                           match=r"\[top level\] allow_implausible = .* is invalid: expected true or false"):
             gj.load_gearbox(ok)
 
 

@@ -362,7 +362,7 @@ def test_sidebands_under_their_harmonics_leakage_are_not_values():
     sidelobe envelope 1/(pi d (d^2 - 1)) = 2.65e-3 at d = 5 bins), a sideband cannot be
     told from that leakage: a record with none (reading 1e-17) and one with 0.1 % sidebands
     give null with the level; 1 % sidebands are values, within 0.1 %. No floor needed."""
-    from gearjax.workflows.reports import format_lines, lines_report
+    from gearjax.workflows.reports import lines_report
 
     fs, seconds = 20_000.0, 0.2
     t = np.arange(int(seconds * fs)) / fs

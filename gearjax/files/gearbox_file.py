@@ -19,8 +19,7 @@ import numpy as np
 from .. import parameters
 from ..model.dynamics import friction_model
 from ..model.faults import ToothBreakage
-from ..model.friction import OIL_GRADES, oil_grade
-from ..model.friction import Oil
+from ..model.friction import OIL_GRADES, Oil, oil_grade
 from ..model.gearbox import TRANSLATION_NAMES, Bearing, Gearbox, GearStage, Motor, OperatingPoint, Sensor, Shaft
 from ..model.stiffness import iso6336_stiffness
 from ..parameters import N_PER_MM_UM, file_schema
