@@ -73,6 +73,7 @@ nav:
       - Command line: guide/command-line.md
       - Measured recordings: guide/recordings.md
       - Calibration: guide/calibration.md
+      - Calibration on a test rig: guide/rig-calibration.md
       - Sweeps: guide/sweeps.md
       - Speed: guide/speed.md
   - Notebooks:

@@ -1,29 +1,25 @@
-"""Calibrate a model of the PHM 2009 helical test gearbox on its recordings.
+"""Calibrate a model of the PHM 2009 helical test gearbox on its 24 recordings.
 
-1. Targets: the 1x-3x mesh harmonics of both stages (orders 16, 32, 48 and 8, 24; the
-   stage-2 2x line, order 16, coincides with stage-1 1x and is left out) of the
-   output-plate accelerometer (column 1, volts), order-tracked with the input tachometer
-   (`gearjax spectrum`'s analysis), on the three healthy recordings (30, 40, 50 Hz).
-2. Fit the mesh damping ratio, both stiffness densities and the sensor / transfer-path
-   gain of the model `configs/phm09_helical.toml` (its dimensions are assumptions, stated
-   there) to them, with a Gaussian prior of sd `--stiffness-prior-sd` (default 0.3) on
-   each stiffness density ratio to its ISO 6336 value (without it, stage-1 stiffness runs
-   to 45x ISO, undetermined, and the fit is no better: RMS 17.5 dB), and a prior of
-   `--damping-prior` (default 0.065 +- 0.03, the typical range 0.03-0.1 of docs/model/stiffness.md)
-   on the damping ratio (with the stiffness prior alone it runs to 1.7, an overdamped mesh,
-   and stage-2 stiffness to 0.015x ISO, all flagged undetermined, RMS 9.0 dB).
-3. Hold those, add a rectangular breakage on the 24T pinion of stage 2 and fit its
-   severity to the chipped-tooth recording (40 Hz): harmonics and the +-1 idler-order
-   sidebands of stage 2, analysed over 0.3 s so the sidebands are resolved.
+Manifest `configs/phm09_runs.toml`: 4 cases (healthy, chipped 24T, broken 24T, bent input
+shaft) x 3 speeds x 2 load classes, both accelerometers; model `configs/phm09_helical.toml`
+(its dimensions are assumptions, stated there).
 
-Outcome (README, "Calibration"): it does not fit. The RMS residual is 9-17.5 dB for the
-three prior settings tried, the fitted values are unphysical, and the severity depends on
-the healthy fit. The model's dimensions and its single gain in place of the housing's
-transfer path cannot represent this gearbox.
+1. Measure every run: 1x-3x mesh harmonics of both stages and their +-1 sidebands on both
+   channels, order-tracked with the input tachometer, with the noise floor beside each
+   line (`gearjax.workflows.rig.measure`).
+2. Healthy joint fit (`RigProblem`, 6 runs x 2 channels): the mesh damping ratio, both
+   stiffness densities, the eccentricities of the input pinion and of the 24T pinion (the
+   healthy box's sideband sources), one load torque per load class, and a log-gain
+   transfer path per channel; priors from the manifest.
+3. Leave-one-speed-out: fit the same problem on two speeds, predict the third, against
+   the naive predictor that reuses the nearest fitted speed's measured amplitude.
+4. Fault severities relative to the healthy fit: with every healthy value held, fit the
+   24T pinion's breakage severity (chipped, broken and, as the baseline, healthy runs)
+   and the input pinion's eccentricity (bent shaft and healthy runs), per case and speed.
 
-Writes `results/phm09_helical.{json,md}` and two plots of measured against fitted
-amplitudes. Run: `python calibration/phm09_helical.py` (about 10 minutes on the 2-core
-development machine). The recordings are read from `../shared/data/phm09-helical/`.
+Writes `results/phm09_helical.{json,md}` and three plots. Run: `python
+calibration/phm09_helical.py`; the time it took is in the results page's title. The
+recordings are read from `../shared/data/phm09-helical/`.
 """
 
 from __future__ import annotations
@@ -33,107 +29,249 @@ import json
 import time
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
 import gearjax as gj
-from gearjax.files.recording import load_recording, spectrum_analysis
-from gearjax.files.targets import rows_from_report, targets_from_rows
 from gearjax.model.faults import ToothBreakage, with_breakage
-from gearjax.workflows.calibrate import Problem, fit
-from gearjax.workflows.plots import plot_calibration
-from gearjax.workflows.reports import calibration_report, lines_report
+from gearjax.workflows import rig
 
 HERE = Path(__file__).resolve().parent
-DATA = HERE.parent.parent / "shared" / "data" / "phm09-helical"
-CONFIG = HERE / "configs" / "phm09_helical.toml"
-HEALTHY = ("helical_1_30hz_High_1.zip", "helical_1_40hz_High_1.zip", "helical_1_50hz_High_1.zip")
-CHIPPED = "helical_2_40hz_High_1.zip"
-FS = 66666.67  # Hz, README of the data
-TEETH, ORDER_RATIO = (16, 24), (1.0, 16 / 48)
+MANIFEST = HERE / "configs" / "phm09_runs.toml"
+NAMES = ("mesh_damping_ratio", "stiffness_density_n_per_mm_um_1", "stiffness_density_n_per_mm_um_2",
+         "runout_pinion_um_1", "runout_pinion_um_2")
+START = {"runout_pinion_um_1": 5.0, "runout_pinion_um_2": 5.0}  # um, ASSUMED start (a grade-6 gear's order)
+SPEEDS = (30.0, 40.0, 50.0)
 
 
-def measured(file, load_nm, oil_c, uncertainty_db):
-    """Target rows and the report of one recording (channel 1, order-tracked)."""
-    rec = load_recording(DATA / file, fs=FS, tach_channel=2, ppr=10, channels=[1])
-    lines, fm, fr, _, domain = spectrum_analysis(rec, 0, TEETH, ORDER_RATIO, 3)
-    op = {"speed_rpm": float(fr[0] * 60), "channel": rec.names[0], "source": file, "analysis": domain}
-    rep = lines_report(lines, fm, fr, op, rec.units[0])
-    rows = rows_from_report(rep, file, load_nm, oil_c, uncertainty_db)
-    # order 16 holds both stage-1 1x and stage-2 2x: keep it once (as stage 1)
-    rows = [r for r in rows if not (r["stage"] == 2 and r["harmonic"] == 2)]
-    return rows, rep
+def healthy_problem(man, runs, **kw):
+    gb, _ = gj.load_gearbox(man.gearbox, values=START)
+    pri = {n: v for n, v in man.priors.items() if n in NAMES}
+    return rig.RigProblem(gb, runs, man.channels, NAMES, man.loads, pri, uncertainty_db=man.uncertainty_db, **kw)
+
+
+def severity_fits(problem, res, runs, case, name, max_iter, progress):
+    """Per speed: `name` fitted to `case`'s runs relative to the healthy fit
+    (`rig.relative_runs`: the healthy model times the measured change from the healthy
+    run of the same speed and load), with every healthy value held."""
+    gb = problem.gearbox_at(jnp.asarray(res.theta))
+    if name.startswith("breakage"):
+        gb = with_breakage(gb, ToothBreakage(0.1, "rectangular", "pinion", 0), 2)
+    loads = dict(zip(problem.load_classes, np.asarray(problem.load_torques(jnp.asarray(res.theta))).tolist()))
+    g = np.asarray(problem.ln_gains(jnp.asarray(res.theta)))
+    healthy = [r for r in runs if r.case == "healthy"]
+    out = []
+    for s in SPEEDS:
+        sel = rig.relative_runs(problem, res, [r for r in runs if r.case == case and r.speed_hz == s], healthy)
+        p = rig.RigProblem(gb, sel, problem.channels, (name,), settings=problem.settings, transfer=problem.transfer,
+                           uncertainty_db=problem.uncertainty_db, fit_loads=False, fit_transfer=False,
+                           load_values=loads, transfer_values=g)
+        r = rig.fit_rig(p, max_iter=max_iter, progress=progress)
+        out.append({"case": case, "speed_hz": s, "value": r.values[name], "std_error": r.std_errors[name],
+                    "rms_db": r.rms_db(p), "determined": r.determined[name], "at_bound": r.at_bound[name],
+                    "lines": int((~p.upper).sum())})
+    return out
+
+
+def plots(out_dir, problem, res, holdouts, sev):
+    from gearjax.workflows.plots import _pyplot
+
+    plt = _pyplot()
+    rows = rig.rig_report(problem, res)["targets"]
+    labels = sorted({r["run"] for r in rows})
+    fig, axes = plt.subplots(2, len(labels), figsize=(3.2 * len(labels), 6.5), constrained_layout=True, squeeze=False)
+    for j, lab in enumerate(labels):
+        for i, ch in enumerate(c.name for c in problem.channels):
+            ax = axes[i, j]
+            rr = [r for r in rows if r["run"] == lab and r["channel"] == ch]
+            f = np.array([r["frequency_hz"] for r in rr])
+            ax.semilogy(f, [r["measured"] for r in rr], "o", ms=4, mfc="none", color="k", label="measured")
+            ax.semilogy(f, [r["fitted"] for r in rr], "x", ms=5, color="tab:red", label="fitted")
+            ax.set_title(f"{lab}\n{ch}", fontsize=8)
+            ax.set_xlabel("Hz", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].set_ylabel("line amplitude (V)")
+    fig.savefig(out_dir / "phm09_healthy_fit.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)
+    k = problem.transfer.knots
+    for i, c in enumerate(problem.channels):
+        g, se = res.transfer_db[i], res.transfer_se_db[i]
+        ax.semilogx(k, g, "-o", label=c.name)
+        ax.fill_between(k, g - 2 * se, g + 2 * se, alpha=0.25)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("|G| (dB re 1 V/N)")
+    ax.set_title("fitted transfer paths (band: +-2 standard errors)")
+    ax.legend()
+    fig.savefig(out_dir / "phm09_transfer_path.png", dpi=110)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    base = {"breakage_severity_2": (0.0, 0.0), "runout_pinion_um_1": (res.values["runout_pinion_um_1"],
+                                                                      res.std_errors["runout_pinion_um_1"])}
+    for ax, name, cases in ((axes[0], "breakage_severity_2", ("chipped", "broken")),
+                            (axes[1], "runout_pinion_um_1", ("bent",))):
+        v0, se0 = base[name]
+        ax.axhspan(v0 - 2 * se0, v0 + 2 * se0, color="0.8", label="healthy fit (+-2 se)")
+        ax.axhline(v0, color="0.4", lw=1)
+        for n, case in enumerate(cases):
+            e = [x for x in sev[name] if x["case"] == case]
+            ax.errorbar(np.array([x["speed_hz"] for x in e]) + 0.6 * n, [x["value"] for x in e],
+                        yerr=[2 * x["std_error"] for x in e], fmt="o", capsize=3, label=case)
+        ax.set_xlabel("input speed (Hz)")
+        ax.set_ylabel(name)
+        ax.set_title("fitted per case and speed (bars: +-2 standard errors)", fontsize=9)
+        ax.legend()
+    fig.savefig(out_dir / "phm09_severities.png", dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--uncertainty-db", type=float, default=1.0, help="uncertainty of each measured line (dB)")
-    ap.add_argument("--max-iter", type=int, default=20)
-    ap.add_argument("--damping-prior", type=float, nargs=2, default=(0.065, 0.03), metavar=("MEAN", "SD"),
-                    help="Gaussian prior on the mesh damping ratio (SD 0: none)")
-    ap.add_argument("--stiffness-prior-sd", type=float, default=0.3,
-                    help="sd of the Gaussian prior on each stiffness density, as a fraction of the file's value "
-                    "(0: no prior)")
+    ap.add_argument("--max-iter", type=int, default=10, help="iterations of the healthy and hold-out fits")
+    ap.add_argument("--severity-iter", type=int, default=6, help="iterations of each severity fit")
     ap.add_argument("--out", type=Path, default=HERE / "results")
+    ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    if not DATA.exists():
-        raise SystemExit(f"the PHM09 recordings are not at {DATA}")
+    man = rig.load_manifest(MANIFEST)
     args.out.mkdir(parents=True, exist_ok=True)
-    gb, op = gj.load_gearbox(CONFIG)
-    load_nm, oil_c = float(op.load_torque), float(op.oil_temperature) - 273.15
-    t_start = time.perf_counter()
+    prog = not args.no_progress
+    times = {}
+    t0 = time.perf_counter()
+    runs = rig.measure(man, progress=prog)
+    times["measure 24 recordings"] = time.perf_counter() - t0
+    healthy = [r for r in runs if r.case == "healthy"]
 
-    # 1-2. healthy: damping, stiffness densities, gain
-    rows, reports = [], {}
-    for f in HEALTHY:
-        r, rep = measured(f, load_nm, oil_c, args.uncertainty_db)
-        rows += [x for x in r if x["sideband"] == 0]
-        reports[f] = rep
-    healthy = targets_from_rows(rows, "PHM09 healthy")
-    sd = args.stiffness_prior_sd
-    K = "stiffness_density_n_per_mm_um"
-    k0 = {f"{K}_{j}": gj.parameters.get(f"{K}_{j}").value(gb, op) for j in (1, 2)}
-    priors = {n: (k, sd * k) for n, k in k0.items()} if sd > 0 else {}
-    if args.damping_prior[1] > 0:
-        priors["mesh_damping_ratio"] = tuple(args.damping_prior)
-    p1 = Problem(gb, healthy, ("mesh_damping_ratio", *k0, "sensor_gain"), priors=priors)
-    res1 = fit(p1, max_iter=args.max_iter)
-    rep1 = calibration_report(p1, res1)
-    plot_calibration(args.out / "phm09_healthy_fit.png", rep1)
+    t = time.perf_counter()
+    p = healthy_problem(man, healthy)
+    res = rig.fit_rig(p, max_iter=args.max_iter, progress=prog)
+    rep = rig.rig_report(p, res)
+    times["healthy joint fit"] = time.perf_counter() - t
 
-    # 3. chipped tooth on the 24T pinion of stage 2: its severity, the rest held
-    gb1 = with_breakage(p1.fitted_gearbox(res1), ToothBreakage(0.1, "rectangular", "pinion", 0), 2)
-    r, rep = measured(CHIPPED, load_nm, oil_c, args.uncertainty_db)
-    reports[CHIPPED] = rep
-    chipped = targets_from_rows([x for x in r if x["sideband"] == 0 or x["stage"] == 2], "PHM09 chipped")
-    p2 = Problem(gb1, chipped, "breakage_severity_2", gj.Settings(settle=0.05, duration=0.3))
-    res2 = fit(p2, max_iter=args.max_iter)
-    rep2 = calibration_report(p2, res2)
-    plot_calibration(args.out / "phm09_breakage_fit.png", rep2)
-    seconds = time.perf_counter() - t_start
+    t = time.perf_counter()
+    holdouts = {}
+    for s in SPEEDS:
+        fit_runs = [r for r in healthy if r.speed_hz != s]
+        held = [r for r in healthy if r.speed_hz == s]
+        ph = healthy_problem(man, fit_runs, transfer=p.transfer)
+        rh = rig.fit_rig(ph, max_iter=args.max_iter, progress=prog)
+        h = rig.holdout_report(ph, rh, held)
+        h["fit_rms_db"] = rh.rms_db(ph)
+        h["values"] = rh.values
+        holdouts[f"{s:g}"] = h
+    times["leave-one-speed-out (3 fits)"] = time.perf_counter() - t
 
-    out = {"config": str(CONFIG.relative_to(HERE.parent)), "uncertainty_db": args.uncertainty_db,
-           "stiffness_prior_sd": sd, "damping_prior": list(args.damping_prior),
-           "healthy": rep1, "breakage": rep2, "reports": reports, "seconds": seconds}
+    t = time.perf_counter()
+    sev = {"breakage_severity_2": [], "runout_pinion_um_1": []}
+    for case in ("chipped", "broken"):
+        sev["breakage_severity_2"] += severity_fits(p, res, runs, case, "breakage_severity_2", args.severity_iter, prog)
+    sev["runout_pinion_um_1"] += severity_fits(p, res, runs, "bent", "runout_pinion_um_1", args.severity_iter, prog)
+    times["severities (9 fits)"] = time.perf_counter() - t
+    seconds = time.perf_counter() - t0
+    plots(args.out, p, res, holdouts, sev)
+    out = {"manifest": str(MANIFEST.relative_to(HERE.parent)), "healthy": rep, "holdout": holdouts, "severities": sev,
+           "seconds": seconds, "times": times}
     (args.out / "phm09_helical.json").write_text(json.dumps(out, indent=1))
-    md = [f"# PHM 2009 helical gearbox: calibration ({seconds / 60:.1f} min)", "",
-          "Written by `calibration/phm09_helical.py`; model `calibration/configs/phm09_helical.toml` "
-          f"(assumed dimensions). Line uncertainty {args.uncertainty_db} dB; prior sd on the stiffness densities "
-          f"{sd or 'none'}; prior on the damping ratio {args.damping_prior[0]} +- {args.damping_prior[1]}.", ""]
-    for title, rp in (("Healthy recordings (30, 40, 50 Hz): harmonics", rep1),
-                      ("Chipped 24T pinion (40 Hz): harmonics and stage-2 +-1 sidebands", rep2)):
-        md += [f"## {title}", "", rp["message"], "", "| parameter | value | std error | determined |", "|---|---|---|---|"]
-        md += [f"| {n} | {v['value']:.4g} {v['unit']} | {v['std_error']:.3g} | {'yes' if v['determined'] else 'NO'} |"
-               for n, v in rp["parameters"].items()]
-        md += ["", "| rpm | stage | line | measured (V) | fitted (V) | residual (dB) |", "|---|---|---|---|---|---|"]
-        for t in rp["targets"]:
-            line = f"{t['harmonic']}x" + ("" if t["sideband"] == 0 else f"{t['sideband']:+d}")
-            md.append(f"| {t['speed_rpm']:.0f} | {t['stage']} | {line}{' (upper bound)' if t['upper_bound'] else ''} | "
-                      f"{t['measured']:.3g} | {t['fitted']:.3g} | {t['residual_db']:+.1f} |")
-        res_db = np.array([t["residual_db"] for t in rp["targets"] if not t["upper_bound"]])
-        md += ["", f"RMS residual of the detected lines: {np.sqrt(np.mean(res_db**2)):.1f} dB, worst "
-               f"{np.max(np.abs(res_db)):.1f} dB.", ""]
+    md = results_page(p, res, rep, holdouts, sev, seconds, times)
     (args.out / "phm09_helical.md").write_text("\n".join(md))
     print("\n".join(md))
+
+
+def results_page(p, res, rep, holdouts, sev, seconds, times):
+    md = [f"# PHM 2009 helical gearbox: calibration on 24 recordings ({seconds / 60:.1f} min)", "",
+          "Written by `calibration/phm09_helical.py` from the manifest `calibration/configs/phm09_runs.toml` and the "
+          "model `calibration/configs/phm09_helical.toml` (assumed dimensions); method: "
+          "docs/guide/rig-calibration.md. Line uncertainty "
+          f"{p.uncertainty_db:g} dB; a line under {p.detect_ratio:g} x its noise floor is an upper bound only.", "",
+          "Time per part (2-core development machine): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + ".",
+          "", "## Healthy box: 6 runs, both channels", "", res.message, "",
+          "| parameter | value | std error | determined by the data | held by its prior | on a bound |",
+          "|---|---|---|---|---|---|"]
+    for n, v in rep["parameters"].items():
+        md.append(f"| {n} | {v['value']:.4g} {v['unit']} | {v['std_error']:.3g} | {'yes' if v['determined'] else 'NO'} | "
+                  f"{'yes' if v['prior_held'] else 'no'} | {'YES' if v['at_bound'] else 'no'} |")
+    det = ~p.upper
+    side = np.array([ln.sideband != 0 for ln in p.lines])
+    r = res.residuals_db
+    md += ["", "| lines | count | RMS residual (dB) | worst (dB) |", "|---|---|---|---|"]
+    for lab, m in (("all detected", det), ("harmonics", det & ~side), ("+-1 sidebands", det & side)):
+        for ci, c in enumerate(p.channels):
+            mm = m & (p.channel_index == ci)
+            md.append(f"| {lab}, {c.name} | {int(mm.sum())} | {np.sqrt(np.mean(r[mm] ** 2)):.2f} | "
+                      f"{np.max(np.abs(r[mm])):.1f} |")
+        md.append(f"| {lab}, both | {int(m.sum())} | {np.sqrt(np.mean(r[m] ** 2)):.2f} | {np.max(np.abs(r[m])):.1f} |")
+    md += ["", "Transfer path (dB re 1 V/N, +- one standard error) at the knots:", "",
+           "| knot (Hz) | " + " | ".join(c.name for c in p.channels) + " |", "|---" * (1 + len(p.channels)) + "|"]
+    for k, f in enumerate(p.transfer.knots):
+        md.append(f"| {f:.0f} | " + " | ".join(f"{res.transfer_db[i, k]:.1f} +- {res.transfer_se_db[i, k]:.1f}"
+                                               for i in range(len(p.channels))) + " |")
+    md += ["", "## Leave one speed out", "",
+           "Fit the healthy runs of two speeds, predict both load classes and channels of the third. Naive: the "
+           "measured amplitude of the same line at the nearest fitted speed (same load class and channel).", "",
+           "| held-out speed | lines | fit RMS (dB) | prediction RMS (dB) | naive RMS (dB) |", "|---|---|---|---|---|"]
+    for s, h in holdouts.items():
+        md.append(f"| {s} Hz | {h['n_lines']} | {h['fit_rms_db']:.2f} | {h['rms_db']:.2f} | {h['naive_rms_db']:.2f} |")
+    md += ["", "## Fault severities relative to the healthy fit", "",
+           "Every healthy value held (gearbox, loads, transfer paths); one parameter fitted per case and speed to "
+           "its two runs (both load classes, both channels), relative to the healthy fit: each line's target is the "
+           "healthy model's amplitude times the measured change from the healthy run of the same speed and load "
+           "(`rig.relative_runs`; lines detected in both). The healthy baseline is breakage severity 0 and the "
+           f"healthy fit's input-pinion eccentricity, {res.values['runout_pinion_um_1']:.3g} +- "
+           f"{res.std_errors['runout_pinion_um_1']:.2g} um.", "",
+           "| parameter | case | speed (Hz) | lines | value | std error | on a bound | RMS residual (dB) |",
+           "|---|---|---|---|---|---|---|---|"]
+    for name, rows in sev.items():
+        for x in rows:
+            md.append(f"| {name} | {x['case']} | {x['speed_hz']:g} | {x['lines']} | {x['value']:.4g} | "
+                      f"{x['std_error']:.3g} | {'YES' if x['at_bound'] else 'no'} | {x['rms_db']:.2f} |")
+    md += ["", "## Against the targets", ""]
+    rms = res.rms_db(p)
+    md.append(f"- Healthy joint fit RMS residual {rms:.2f} dB (target <= 3 dB): {'met' if rms <= 3 else 'NOT met'}.")
+    bad = [n for n, v in rep["parameters"].items() if v["at_bound"]]
+    und = [n for n, v in rep["parameters"].items() if not v["determined"]]
+    md.append(f"- Fitted values on a bound: {', '.join(bad) or 'none'}; not determined by the data: "
+              f"{', '.join(und) or 'none'}.")
+    for s_, h in holdouts.items():
+        ok = h["rms_db"] <= 6 and h["rms_db"] < h["naive_rms_db"]
+        md.append(f"- Held-out {s_} Hz: prediction {h['rms_db']:.2f} dB, naive {h['naive_rms_db']:.2f} dB (target <= 6 "
+                  f"dB and below naive): {'met' if ok else 'NOT met'}.")
+    br = {c: [x for x in sev["breakage_severity_2"] if x["case"] == c] for c in ("chipped", "broken")}
+    for c, rows in br.items():
+        ok = all(x["value"] - 2 * x["std_error"] > 0 and not x["at_bound"] for x in rows)
+        md.append(f"- {c} severity above the healthy baseline (0) by 2 se at every speed: {'met' if ok else 'NOT met'} "
+                  "(" + ", ".join(f"{x['speed_hz']:g} Hz {x['value']:.3g} +- {x['std_error']:.2g}" for x in rows) + ").")
+    ok = all(b["value"] > c["value"] for b, c in zip(br["broken"], br["chipped"]))
+    md.append(f"- broken above chipped at every speed: {'met' if ok else 'NOT met'}.")
+    v0, se0 = res.values["runout_pinion_um_1"], res.std_errors["runout_pinion_um_1"]
+    rows = sev["runout_pinion_um_1"]
+    ok = all(x["value"] - 2 * x["std_error"] > v0 + 2 * se0 for x in rows)
+    md.append(f"- bent-shaft input-pinion eccentricity above the healthy fit's ({v0:.3g} +- {se0:.2g} um), 2-se intervals "
+              f"apart, at every speed: {'met' if ok else 'NOT met'} (" +
+              ", ".join(f"{x['speed_hz']:g} Hz {x['value']:.3g} +- {x['std_error']:.2g}" for x in rows) + ").")
+    md.append(f"- Whole script {seconds / 60:.1f} min (target <= 15 min): {'met' if seconds <= 900 else 'NOT met'}.")
+    md += ["", "## What limits the fit: the load classes", "",
+           "The High and Low runs of one speed differ line by line far more than a repeat does (two repeats of one "
+           "PHM09 run differ by up to 2.6 dB). Over the lines detected in both runs of a speed (both channels):", "",
+           "| lines | pairs | mean High - Low (dB) | sd of High - Low (dB) |", "|---|---|---|---|"]
+    for lab, d in load_differences(p.runs).items():
+        md.append(f"| {lab} | {len(d)} | {np.mean(d):+.2f} | {np.std(d):.2f} |")
+    md += ["", "A model in which a load class shifts every line by one factor can at best leave half that sd as its "
+           "RMS residual; the model's lines must follow the load line by line to do better.", ""]
+    return md
+
+
+def load_differences(runs) -> dict:
+    """High - Low dB per line detected in both runs of one speed, harmonics and sidebands."""
+    out = {"harmonics": [], "+-1 sidebands": []}
+    for s in SPEEDS:
+        hi = [r for r in runs if r.speed_hz == s and r.load == "High"]
+        lo = [r for r in runs if r.speed_hz == s and r.load == "Low"]
+        if not (hi and lo):
+            continue
+        for ch in hi[0].lines:
+            for a, b in zip(hi[0].lines[ch], lo[0].lines[ch]):
+                if a.amplitude > 2 * a.floor and b.amplitude > 2 * b.floor:
+                    out["harmonics" if a.sideband == 0 else "+-1 sidebands"].append(20 * np.log10(a.amplitude / b.amplitude))
+    return {k: np.array(v) for k, v in out.items() if v}
 
 
 if __name__ == "__main__":

@@ -250,17 +250,118 @@ def cmd_spectrum(args):
     print(format_lines(rep, f"channel {rec.names[0]}"))
 
 
+def _holdout(text):
+    """`--holdout speed=40` or `load=High`: (key, value)."""
+    key, _, value = (text or "").partition("=")
+    key = key.strip()
+    if key not in ("speed", "load") or not value.strip():
+        raise ValueError(f"--holdout {text!r}: give speed=HZ (a nominal speed of the manifest) or load=CLASS")
+    if key == "speed":
+        try:
+            return key, float(value)
+        except ValueError:
+            raise ValueError(f"--holdout {text!r}: speed must be a number (Hz, the manifest's speed_hz)") from None
+    return key, value.strip()
+
+
+def cmd_calibrate_rig(args):
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .files.gearbox_file import GearboxFileError, load_gearbox, parse_assignment, read_gearbox_file, set_values
+    from .model.simulate import Settings
+    from .workflows import rig
+
+    if args.targets:
+        _fail("give --targets (a target file) or --manifest (recordings of a rig), not both")
+    try:
+        man = rig.load_manifest(args.manifest)
+        config = args.config or man.gearbox
+        assignments = dict(parse_assignment(a) for a in (args.set or []))
+        gb, _ = load_gearbox(config, assignments, allow_implausible=args.allow_implausible)
+        names = [n.strip() for n in args.fit.split(",") if n.strip()]
+        hold = _holdout(args.holdout) if args.holdout else None
+        case = args.case or man.entries[0]["case"]
+        cases = sorted({e["case"] for e in man.entries})
+        if case not in cases:
+            raise ValueError(f"--case {case!r}: the manifest's cases are {cases}")
+
+        def in_fit(e):
+            return e["case"] == case and (hold is None or e[{"speed": "speed_hz", "load": "load"}[hold[0]]] != hold[1])
+
+        def held(e):
+            return e["case"] == case and hold is not None and not in_fit(e)
+
+        if hold is not None and not any(held(e) for e in man.entries):
+            raise ValueError(f"--holdout {args.holdout}: no run of case {case!r} has {hold[0]} = {hold[1]!r}")
+        settings = Settings(duration=args.duration or 0.105, settle=0.05 if args.settle is None else args.settle,
+                            dt=args.dt or 1e-5)
+        fit_runs = rig.measure(man, in_fit, progress=not args.no_progress)
+        if not fit_runs:
+            raise ValueError(f"no run of case {case!r} is left to fit")
+        priors = {n: v for n, v in man.priors.items() if n in names}
+        problem = rig.RigProblem(gb, fit_runs, man.channels, names, man.loads, priors, settings,
+                                 uncertainty_db=man.uncertainty_db, detect_ratio=args.detect_ratio)
+    except (rig.ManifestError, GearboxFileError, ValueError) as e:
+        _fail(e)
+    t0 = time.perf_counter()
+    res = rig.fit_rig(problem, max_iter=args.max_iter, progress=not args.no_progress)
+    rep = rig.rig_report(problem, res)
+    print(f"calibrated {', '.join(names)}, {len(problem.load_classes)} load torques and "
+          f"{len(problem.channels)} transfer paths on {len(problem.amplitude)} lines of {len(fit_runs)} runs "
+          f"({case}) in {time.perf_counter() - t0:.1f} s")
+    print(res.message)
+    print(f"{'parameter':<34} {'value':>12} {'std error':>12}  determined  prior-held")
+    for n, v in rep["parameters"].items():
+        print(f"{n:<34} {v['value']:12.5g} {v['std_error']:12.3g}  {'yes' if v['determined'] else 'NO':<10}  "
+              f"{'yes' if v['prior_held'] else 'no':<5} {v['unit']}")
+    if hold is not None:
+        held_runs = rig.measure(man, held, progress=not args.no_progress)
+        h = rig.holdout_report(problem, res, held_runs)
+        rep["holdout"] = h | {"held_out": f"{hold[0]}={hold[1]}"}
+        print(f"held out {hold[0]} = {hold[1]}: RMS prediction error {h['rms_db']:.2f} dB over {h['n_lines']} "
+              f"detected lines; the naive predictor (nearest fitted {'speed' if hold[0] == 'speed' else 'run'}'s "
+              f"measured amplitude) {h['naive_rms_db']:.2f} dB")
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(_dumps(rep, indent=1))
+    if args.out_config:
+        from pathlib import Path
+
+        import tomli_w
+
+        try:
+            data = set_values(read_gearbox_file(config), assignments | {n: res.values[n] for n in names})
+        except GearboxFileError as e:
+            _fail(e)
+        loads = ", ".join(f"{c} {v:.4g} N m" for c, v in zip(problem.load_classes,
+                                                              np.asarray(problem.load_torques(jnp.asarray(res.theta)))))
+        head = (f"# gearjax gearbox file written by `gearjax calibrate --manifest {args.manifest}`: {config} with "
+                f"the fitted {', '.join(names)}.\n# Fitted load torques (output shaft): {loads}; the transfer "
+                "paths are in the --json report.\n")
+        Path(args.out_config).write_text(head + tomli_w.dumps(data))
+        print(f"wrote {args.out_config}")
+
+
 def cmd_calibrate(args):
     from .files.targets import TargetsError, load_targets
     from .model.simulate import Settings
     from .workflows.calibrate import Problem, fit
     from .workflows.plots import plot_calibration
 
+    if args.manifest:
+        return cmd_calibrate_rig(args)
+    if not args.targets:
+        _fail("calibrate needs --targets FILE (line amplitudes) or --manifest FILE (recordings of a rig)")
+    for flag, v in (("--holdout", args.holdout), ("--out-config", args.out_config), ("--case", args.case)):
+        if v:
+            _fail(f"{flag} belongs to --manifest calibration (recordings of a rig); --targets fits one target file")
     gb, _ = _load(args)
     try:
         names = [n.strip() for n in args.fit.split(",") if n.strip()]
         targets = load_targets(args.targets, load_nm=args.load_nm, oil_temp_c=args.oil_temp_c)
-        problem = Problem(gb, targets, names, Settings(settle=args.settle, duration=args.duration, dt=args.dt),
+        problem = Problem(gb, targets, names, Settings(settle=0.05 if args.settle is None else args.settle,
+                                                       duration=args.duration or 0.1, dt=args.dt or 5e-6),
                           detect_ratio=args.detect_ratio)
     except (TargetsError, ValueError) as e:
         _fail(e)
@@ -444,7 +545,16 @@ def main(argv=None):
                        "(a gearjax simulate/spectrum JSON report, {'reports': [...]}, {'targets': [...]} or CSV; see "
                        "gearjax.files.targets) by Levenberg-Marquardt on dB residuals; prints the values, their standard "
                        "errors and the residual of every target.")
-    p.add_argument("--targets", required=True, help="target file (.json or .csv)")
+    p.add_argument("--targets", help="target file (.json or .csv)")
+    p.add_argument("--manifest", help="a rig manifest (TOML: gearbox, recordings, channels, load classes, priors; "
+                   "docs/guide/rig-calibration.md): fit every run of one case jointly, with a transfer path per "
+                   "channel and a torque per load class. Simulates 0.105 s after 0.05 s at dt 1e-5 unless "
+                   "--duration/--settle/--dt say otherwise (one intermediate-shaft revolution at 1800 rpm)")
+    p.add_argument("--case", help="with --manifest: the case to fit (default: the first run's)")
+    p.add_argument("--holdout", metavar="speed=HZ|load=CLASS", help="with --manifest: leave these runs out of the "
+                   "fit and report their predicted lines against the measured ones and against the naive predictor")
+    p.add_argument("--out-config", metavar="OUT.toml", type=_output, help="with --manifest: write the gearbox file "
+                   "with the fitted values, for gearjax simulate/sweep --config")
     p.add_argument("--fit", required=True, help="comma-separated parameters, e.g. "
                    "mesh_damping_ratio,stiffness_density_n_per_mm_um_1,stiffness_density_n_per_mm_um_2,wear_ratio_1")
     p.add_argument("--method", choices=("lm", "adam", "lbfgs"), default="lm", help="optimiser (default lm)")
@@ -458,7 +568,7 @@ def main(argv=None):
     p.add_argument("--plot", metavar="OUT.png", type=_output, help="plot measured against fitted amplitudes")
     p.add_argument("--cores", type=int, help="run on this many CPU cores (default: all the process may use; "
                    "gearjax.workflows.runtime, and benchmarks/README.md for the measured effect)")
-    p.set_defaults(func=cmd_calibrate)
+    p.set_defaults(func=cmd_calibrate, duration=None, settle=None, dt=None)
     p = sub.add_parser("spectrum", help="mesh-harmonic and sideband amplitudes of a measured recording",
                        description="Mesh lines of one channel of a recording (text/csv, .zip, .npy, .npz, .mat; "
                        "see gearjax.files.recording), in the layout of `gearjax simulate --json`. With a tachometer the "

@@ -90,11 +90,13 @@ fig.tight_layout()
 # %% [markdown]
 # ## The PHM 2009 helical gearbox
 #
-# `calibration/phm09_helical.py` fits damping, both stiffness densities and the sensor gain
-# of an assumed-dimension model (`calibration/configs/phm09_helical.toml`) to the harmonics
-# of the three healthy recordings, then the breakage severity of the 24T pinion to the
-# chipped one (6.7 min; rerun it to refresh the stored results read here). The lines below
-# are measured again from the recordings to show they are the fit's targets.
+# `calibration/phm09_helical.py` fits an assumed-dimension model
+# (`calibration/configs/phm09_helical.toml`) jointly to the six healthy recordings (three
+# speeds, two load classes, both accelerometers) with a transfer path per channel and a
+# torque per load class (docs "Calibration on a test rig"), predicts each speed from the
+# other two, and fits the fault severities relative to the healthy fit. Rerun it to refresh
+# the stored results read here; one line is measured again from its recording to show the
+# stored targets are the recordings' lines.
 
 # %%
 DATA = Path("..").resolve().parent / "shared" / "data" / "phm09-helical"
@@ -103,39 +105,45 @@ if DATA.exists() and RESULTS.exists():
     from gearjax.files.recording import spectrum_analysis
 
     stored = json.loads(RESULTS.read_text())
-    for f in ("helical_1_40hz_High_1.zip", "helical_2_40hz_High_1.zip"):
-        rec = gj.load_recording(DATA / f, fs=66666.67, tach_channel=2, ppr=10, channels=[1])
-        lines = spectrum_analysis(rec, 0, (16, 24), (1.0, 16 / 48), 3)[0]
-        print(f"{f}: measured now {np.asarray(lines.harmonics).ravel().round(6).tolist()} V; stored "
-              f"{[v for st in stored['reports'][f]['harmonics'].values() for v in st.values()]}")
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4))
-    for ax, key, title in ((axes[0], "healthy", "healthy, 30/40/50 Hz: harmonics"),
-                           (axes[1], "breakage", "chipped 24T pinion, 40 Hz")):
-        rows = stored[key]["targets"]
-        xx = np.arange(len(rows))
-        m = np.array([r["measured"] for r in rows])
-        fv = np.array([r["fitted"] for r in rows])
-        up = np.array([r["upper_bound"] for r in rows])
-        ax.semilogy(xx[~up], m[~up], "ko", label="measured")
-        ax.semilogy(xx[up], m[up], "kv", mfc="none", label="below floor (upper bound)")
-        ax.semilogy(xx, fv, "r_", ms=12, mew=2, label="fitted model")
-        ax.set_xticks(xx, [f"{r['speed_rpm']:.0f} {r['stage']}:{r['harmonic']}x"
-                           + ("" if r["sideband"] == 0 else f"{r['sideband']:+d}") for r in rows], rotation=90,
-                      fontsize=7)
-        ax.set_ylabel("amplitude (V)")
-        ax.set_title(title)
-        ax.grid(alpha=0.3, which="both")
+    rows = stored["healthy"]["targets"]
+    rec = gj.load_recording(DATA / "helical_1_40hz_High_1.zip", fs=66666.67, tach_channel=2, ppr=10, channels=[1])
+    lines = spectrum_analysis(rec, 0, (16, 24), (1.0, 16 / 48), 3)[0]
+    first = next(r for r in rows if r["file"] == "helical_1_40hz_High_1.zip" and r["channel"] == "output_plate"
+                 and r["stage"] == 1 and r["harmonic"] == 1 and r["sideband"] == 0)
+    print(f"40 Hz High, output plate, 1x f_m1: measured now {float(lines.harmonics[0, 0]):.6g} V, "
+          f"stored target {first['measured']:.6g} V")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for ax, ch in zip(axes[:2], ("input_plate", "output_plate")):
+        rr = [r for r in rows if r["channel"] == ch and not r["upper_bound"]]
+        m = np.array([r["measured"] for r in rr])
+        fv = np.array([r["fitted"] for r in rr])
+        sb = np.array([r["sideband"] != 0 for r in rr])
+        ax.loglog(m[~sb], fv[~sb], "o", label="harmonics")
+        ax.loglog(m[sb], fv[sb], ".", label="+-1 sidebands")
+        lim = np.array([m.min() / 2, m.max() * 2])
+        ax.plot(lim, lim, "k-", lw=1)
+        ax.fill_between(lim, lim / 2, lim * 2, color="0.85", label="+-6 dB")
+        ax.set_xlabel("measured (V)")
+        ax.set_ylabel("fitted (V)")
+        ax.set_title(f"healthy joint fit, {ch}")
         ax.legend(fontsize=7)
-        res_db = np.array([r["residual_db"] for r in rows if not r["upper_bound"]])
-        print(f"{key}: {stored[key]['message'][:160]}\n   RMS residual {np.sqrt(np.mean(res_db ** 2)):.1f} dB; "
-              + ", ".join(f"{n} = {v['value']:.3g}" for n, v in stored[key]["parameters"].items()))
+    hs = stored["holdout"]
+    xx = np.arange(len(hs))
+    axes[2].bar(xx - 0.2, [h["rms_db"] for h in hs.values()], 0.4, label="model prediction")
+    axes[2].bar(xx + 0.2, [h["naive_rms_db"] for h in hs.values()], 0.4, label="naive (nearest speed)")
+    axes[2].set_xticks(xx, [f"{s} Hz held out" for s in hs])
+    axes[2].set_ylabel("RMS error of the held-out lines (dB)")
+    axes[2].legend(fontsize=7)
     fig.tight_layout()
+    print(stored["healthy"]["message"])
+    for s, h in hs.items():
+        print(f"held out {s} Hz: prediction {h['rms_db']:.2f} dB, naive {h['naive_rms_db']:.2f} dB")
 else:
     print("PHM09 recordings or stored results not found: skipped")
 
 # %% [markdown]
-# The synthetic case recovers every parameter within its standard errors. The PHM09 model
-# does not fit: residuals of 10-25 dB on single lines, and fitted values that are not
-# physical. The README's calibration section gives the three prior settings tried and the
-# reading: the gear dimensions are unknown, and one gain cannot stand for the housing's
-# frequency-dependent transfer path.
+# The synthetic case recovers every parameter within its standard errors. On the real
+# recordings the joint fit leaves several dB per line (the results page,
+# `calibration/results/phm09_helical.md`, gives the numbers and what limits them: the
+# High and Low runs of one speed differ line by line by far more than any one load factor
+# can follow).

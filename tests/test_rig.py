@@ -1,0 +1,189 @@
+"""Calibration on the recordings of a rig (`gearjax.workflows.rig`): the steady-state line
+reader, the transfer path, the Jacobian against finite differences, recovery of known
+parameters from model-made runs, prediction, the naive predictor, the manifest's errors,
+and `gearjax calibrate --manifest` on two real PHM09 recordings."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gearjax as gj
+from gearjax.model.simulate import frequencies
+from gearjax.workflows import rig
+
+ROOT = Path(__file__).resolve().parent.parent
+PHM = ROOT.parent / "shared" / "data" / "phm09-helical"
+CONFIG = ROOT / "calibration" / "configs" / "phm09_helical.toml"
+needs_phm = pytest.mark.skipif(not PHM.is_dir(), reason=f"PHM09 recordings not found at {PHM}")
+
+
+def test_steady_lines_exact_over_whole_periods_under_jit_and_vmap():
+    fs, n = 5000.0, 1000  # 0.2 s: 2 periods of 10 Hz
+    t = np.arange(n) / fs
+    x = 1.0 * np.cos(2 * np.pi * 200 * t) + 1e-4 * np.cos(2 * np.pi * 210 * t + 0.3) + 0.5
+    f = jnp.array([200.0, 210.0, 190.0])
+    a = jax.jit(rig.steady_lines)(jnp.asarray(x), fs, f, 1000.0)
+    np.testing.assert_allclose(np.asarray(a[:2]), [1.0, 1e-4], rtol=1e-9)
+    assert float(a[2]) < 1e-12  # no leakage into the empty 190 Hz line
+    # a window of the first 500 samples (one period of 10 Hz) reads the same
+    np.testing.assert_allclose(np.asarray(rig.steady_lines(jnp.asarray(x), fs, f, 500.0)[:2]), [1.0, 1e-4], rtol=1e-9)
+    xs = jnp.stack([jnp.asarray(x), 2 * jnp.asarray(x)])
+    v = jax.vmap(lambda y: rig.steady_lines(y, fs, f, 1000.0))(xs)
+    np.testing.assert_allclose(np.asarray(v[1]), 2 * np.asarray(a), rtol=1e-12, atol=1e-12)
+
+
+def test_transfer_path_interpolates_in_log_frequency():
+    tp = rig.TransferPath.spanning([100.0, 1000.0], n_knots=5, margin=1.0)
+    np.testing.assert_allclose(tp.knots[[0, -1]], [100.0, 1000.0])
+    f = np.array([100.0, 200.0, 550.0, 1000.0, 5000.0])
+    W = tp.weights(f)
+    np.testing.assert_allclose(W.sum(axis=1), 1.0)
+    g = 2.0 + 0.7 * np.log(tp.knots)  # linear in ln f: reproduced exactly inside, clamped beyond
+    np.testing.assert_allclose(W[:4] @ g, 2.0 + 0.7 * np.log(f[:4]), rtol=1e-12)
+    assert W[4] @ g == pytest.approx(g[-1])
+    with pytest.raises(ValueError, match="n_knots"):
+        rig.TransferPath.spanning([1.0, 2.0], n_knots=1)
+
+
+CHANNELS = (rig.Channel("out", 1, {"y_g2": 1.0}),)
+
+
+def _runs(gb, speeds, load="A"):
+    """Runs with the lines of a measurement but placeholder amplitudes."""
+    out = []
+    for s in speeds:
+        fm, fr = frequencies(gb, s * 2 * np.pi / 60)
+        lines = []
+        for st in (1, 2):
+            for h in (1, 3):
+                for sb in (-1, 0, 1):
+                    f = h * float(fm[st - 1]) + sb * float(fr[st - 1])
+                    lines.append(rig.Line(st, h, sb, 1.0, 1e-9, f))
+        out.append(rig.Run(f"r{s}", "healthy", s / 60, load, float(s), 40.0, {"out": tuple(lines)}))
+    return out
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    """A small problem whose 'measured' lines are the model's own at known values:
+    stiffness density 2 at 8 N/(mm um), load 15 N m, a transfer path linear in ln f."""
+    gb, _ = gj.load_gearbox(CONFIG, values={"runout_pinion_um_2": 5.0})
+    runs = _runs(gb, (1800.0, 2700.0))
+    kw = dict(settings=gj.Settings(duration=0.105, settle=0.05, dt=1e-5), smoothness_db=3.0)
+    truth_p = rig.RigProblem(gb, runs, CHANNELS, ("stiffness_density_n_per_mm_um_2",), {"A": (15.0, None, None)}, **kw)
+    K = len(truth_p.transfer.knots)
+    g = -5.0 + 0.5 * np.log(truth_p.transfer.knots / 1000.0)
+    truth = np.concatenate([[truth_p._params[0].to_theta(8.0), np.log(15.0)], g])
+    db, failed = truth_p.model_db(truth)
+    assert not failed
+    amp = iter(10 ** (db / 20))
+    measured = [dataclasses.replace(r, lines={"out": tuple(dataclasses.replace(ln, amplitude=float(next(amp)))
+                                                          for ln in r.lines["out"])}) for r in runs]
+    p = rig.RigProblem(gb, measured, CHANNELS, ("stiffness_density_n_per_mm_um_2",), {"A": (25.0, None, None)},
+                       transfer=truth_p.transfer, **kw)
+    return p, truth, K
+
+
+@pytest.mark.slow
+def test_jacobian_matches_finite_differences(synthetic):
+    p, truth, K = synthetic
+    th = truth + np.concatenate([[0.2, -0.3], 0.1 * np.ones(K)])
+    r0, J = p.residuals_and_jacobian(th)
+    for i in range(2 + 2):  # the simulated coordinates and two knots
+        e = np.zeros_like(th)
+        e[i] = 1e-5
+        fd = (p.residuals_and_jacobian(th + e, False)[0] - p.residuals_and_jacobian(th - e, False)[0]) / 2e-5
+        np.testing.assert_allclose(J[:, i], fd, rtol=2e-4, atol=2e-4 * np.abs(fd).max())
+
+
+@pytest.mark.slow
+def test_fit_recovers_known_values_and_predicts_its_own_lines(synthetic):
+    p, truth, K = synthetic
+    res = rig.fit_rig(p, max_iter=15, progress=False)
+    assert res.values["stiffness_density_n_per_mm_um_2"] == pytest.approx(8.0, rel=1e-3)
+    assert res.values["load_nm[A]"] == pytest.approx(15.0, rel=1e-3)
+    np.testing.assert_allclose(res.transfer_db[0], rig.DB * truth[2:], atol=0.05)
+    assert res.rms_db(p) < 0.01
+    assert all(res.determined.values())
+    # predicting the fitted runs from the fitted values gives the fit's own amplitudes
+    _, pred = rig.predict(p, res.theta, p.runs)
+    np.testing.assert_allclose(pred, res.model, rtol=1e-9)
+    # a 'fault' run whose lines are all 6 dB up becomes the healthy model's lines 6 dB up
+    up = [dataclasses.replace(r, case="fault", lines={"out": tuple(dataclasses.replace(ln, amplitude=2 * ln.amplitude)
+                                                                  for ln in r.lines["out"])}) for r in p.runs]
+    rel = rig.relative_runs(p, res, up, p.runs)
+    got = np.array([ln.amplitude for r in rel for ln in r.lines["out"]])
+    np.testing.assert_allclose(got, 2 * res.model, rtol=1e-9)
+    with pytest.raises(ValueError, match="load classes \\['B'\\] were not fitted"):
+        rig.predict(p, res.theta, [dataclasses.replace(p.runs[0], load="B")])
+
+
+def test_naive_predictor_takes_the_nearest_fitted_speed_of_the_same_load():
+    def run(speed, load, a):
+        return rig.Run("f", "healthy", speed, load, speed * 60, 40.0, {"out": (rig.Line(1, 1, 0, a, 1e-3, 10 * speed),)})
+
+    fitted = [run(30, "A", 1.0), run(50, "A", 2.0), run(40, "B", 7.0)]
+    naive = rig.naive_prediction(fitted, [run(45, "A", 9.0), run(35, "A", 9.0), run(30, "B", 9.0)], CHANNELS)
+    assert [float(x[0]) for x in naive] == [2.0, 1.0, 7.0]
+
+
+def test_window_shorter_than_a_revolution_is_an_error():
+    gb, _ = gj.load_gearbox(CONFIG)
+    with pytest.raises(ValueError, match="Settings.duration = 0.05 s .* intermediate shaft"):
+        rig.RigProblem(gb, _runs(gb, (1800.0,)), CHANNELS, ("mesh_damping_ratio",), {"A": (10.0, None, None)},
+                       settings=gj.Settings(duration=0.05))
+    with pytest.raises(ValueError, match="load class 'A' .* no start value"):
+        rig.RigProblem(gb, _runs(gb, (1800.0,)), CHANNELS, ("mesh_damping_ratio",), {})
+
+
+def _manifest(tmp_path, body, runs=()):
+    text = f'gearbox = "{CONFIG}"\ndata = "{PHM}"\nfs_hz = 66666.67\ntach_channel = 2\nppr = 10\n' + body
+    for f, s in runs:
+        text += f'\n[[run]]\nfile = "{f}"\nspeed_hz = {s}\nload = "High"\n'
+    p = tmp_path / "runs.toml"
+    p.write_text(text)
+    return p
+
+
+CH = '[channel.out]\ncolumn = 1\nforce = { y_g2 = 1.0 }\n[load.High]\nstart_nm = 25.0\nprior_nm = [25.0, 15.0]\n'
+
+
+@needs_phm
+@pytest.mark.parametrize("body, runs, match", [
+    (CH + "speed = 3\n", [("helical_1_30hz_High_1.zip", 30)], "unknown keys"),
+    (CH, [("helical_9_30hz_High_1.zip", 30)], "'helical_9_30hz_High_1.zip' is not in"),
+    (CH.replace("y_g2", "y_q2"), [("helical_1_30hz_High_1.zip", 30)], "force names 'y_q2'"),
+    (CH.replace("[load.High]", "[load.Big]"), [("helical_1_30hz_High_1.zip", 30)], "load = 'High' is not a"),
+    (CH, [], r"no \[\[run\]\] entries"),
+    (CH + "[prior]\nmesh_damping_ratio = [0.05, -1]\n", [("helical_1_30hz_High_1.zip", 30)], "sd > 0"),
+])
+def test_manifest_errors_name_the_key(tmp_path, body, runs, match):
+    with pytest.raises(rig.ManifestError, match=match):
+        rig.load_manifest(_manifest(tmp_path, body, runs))
+
+
+@needs_phm
+@pytest.mark.slow
+def test_cli_manifest_fit_holdout_and_fitted_config(tmp_path, capsys):
+    from gearjax.cli import main
+
+    man = _manifest(tmp_path, CH, [("helical_1_30hz_High_1.zip", 30), ("helical_1_50hz_High_1.zip", 50)])
+    out, js = tmp_path / "fitted.toml", tmp_path / "fit.json"
+    main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio", "--max-iter", "2", "--holdout",
+          "speed=50", "--out-config", str(out), "--json", str(js), "--no-progress"])
+    text = capsys.readouterr().out
+    assert "held out speed = 50.0: RMS prediction error" in text
+    rep = json.loads(js.read_text())
+    value = rep["parameters"]["mesh_damping_ratio"]["value"]
+    assert rep["holdout"]["n_lines"] > 0 and np.isfinite(rep["holdout"]["rms_db"])
+    gb, _ = gj.load_gearbox(out)  # the fitted file loads and carries the fitted value
+    assert float(gb.stages[0].damping_ratio) == pytest.approx(value, rel=1e-9)
+    with pytest.raises(SystemExit, match="holdout speed=45: no run"):
+        main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio", "--holdout", "speed=45"])
+    with pytest.raises(SystemExit, match="not both"):
+        main(["calibrate", "--manifest", str(man), "--targets", "x.json", "--fit", "mesh_damping_ratio"])
