@@ -1,6 +1,6 @@
 """Calibrate a model of the PHM 2009 helical test gearbox on its 24 recordings.
 
-Manifest `configs/phm09_runs.toml`: 4 cases (healthy, chipped 24T, broken 24T, bent input
+Manifest `manifests/phm09_runs.toml`: 4 cases (healthy, chipped 24T, broken 24T, bent input
 shaft) x 3 speeds x 2 load classes, both accelerometers; model `configs/phm09_helical.toml`
 (its dimensions are assumptions, stated there).
 
@@ -37,7 +37,7 @@ from gearjax.model.faults import ToothBreakage, with_breakage
 from gearjax.workflows import rig
 
 HERE = Path(__file__).resolve().parent
-MANIFEST = HERE / "configs" / "phm09_runs.toml"
+MANIFEST = HERE / "manifests" / "phm09_runs.toml"
 NAMES = ("mesh_damping_ratio", "stiffness_density_n_per_mm_um_1", "stiffness_density_n_per_mm_um_2",
          "runout_pinion_um_1", "runout_pinion_um_2")
 START = {"runout_pinion_um_1": 5.0, "runout_pinion_um_2": 5.0}  # um, ASSUMED start (a grade-6 gear's order)
@@ -178,7 +178,7 @@ def main(argv=None):
 
 def results_page(p, res, rep, holdouts, sev, seconds, times):
     md = [f"# PHM 2009 helical gearbox: calibration on 24 recordings ({seconds / 60:.1f} min)", "",
-          "Written by `calibration/phm09_helical.py` from the manifest `calibration/configs/phm09_runs.toml` and the "
+          "Written by `calibration/phm09_helical.py` from the manifest `calibration/manifests/phm09_runs.toml` and the "
           "model `calibration/configs/phm09_helical.toml` (assumed dimensions); method: "
           "docs/guide/rig-calibration.md. Line uncertainty "
           f"{p.uncertainty_db:g} dB; a line under {p.detect_ratio:g} x its noise floor is an upper bound only.", "",

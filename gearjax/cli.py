@@ -485,11 +485,16 @@ def main(argv=None):
                         "1328-1:2013 tolerances of grade G (1-11; the same as --set quality_grade=G)")
     errors.add_argument("--error-seed", type=int, metavar="S", dest="error_seed",
                         help="random stream of that draw (default 0; the same as --set error_seed=S)")
-    short = argparse.ArgumentParser(add_help=False)  # what each sweep point or fit evaluation simulates
-    short.add_argument("--duration", type=_number(0, above=True, unit="s"), default=0.1, help="analysed duration per simulation (s, default 0.1)")
-    short.add_argument("--settle", type=_number(0, unit="s"), default=0.05, help="discarded start-up per simulation (s, default 0.05)")
-    short.add_argument("--dt", type=_number(0, above=True, unit="s"), default=5e-6, help="integration step (s, default 5e-6)")
-    short.add_argument("--no-progress", action="store_true", help="no progress bar")
+    def short_parent():  # what each sweep point or fit evaluation simulates; one per command, since
+        # argparse shares a parent's actions, and calibrate changes their defaults
+        short = argparse.ArgumentParser(add_help=False)
+        short.add_argument("--duration", type=_number(0, above=True, unit="s"), default=0.1, help="analysed duration per simulation (s, default 0.1)")
+        short.add_argument("--settle", type=_number(0, unit="s"), default=0.05, help="discarded start-up per simulation (s, default 0.05)")
+        short.add_argument("--dt", type=_number(0, above=True, unit="s"), default=5e-6, help="integration step (s, default 5e-6)")
+        short.add_argument("--no-progress", action="store_true", help="no progress bar")
+        return short
+
+    short = short_parent()
     p = sub.add_parser("parameters", help="the parameter registry: every name, unit, bound and file key")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_parameters)
@@ -539,7 +544,7 @@ def main(argv=None):
     p.add_argument("--out", required=True, type=_output, help="output PNG")
     p.set_defaults(func=cmd_sweep_plot)
     p = sub.add_parser("calibrate", help="fit model parameters to measured line amplitudes",
-                       parents=[gearbox, short],
+                       parents=[gearbox, short_parent()],
                        description="Fit parameters of the gearbox (any that `gearjax parameters` marks for fits, "
                        "e.g. mesh_damping_ratio, stiffness_density_n_per_mm_um_1, wear_ratio_1) to target amplitudes "
                        "(a gearjax simulate/spectrum JSON report, {'reports': [...]}, {'targets': [...]} or CSV; see "
