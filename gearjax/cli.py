@@ -302,10 +302,21 @@ def cmd_calibrate_rig(args):
         priors = {n: v for n, v in man.priors.items() if n in names}
         problem = rig.RigProblem(gb, fit_runs, man.channels, names, man.loads, priors, settings,
                                  uncertainty_db=man.uncertainty_db, detect_ratio=args.detect_ratio)
+        grid = {}
+        for a in args.start_grid or []:
+            n, _, v = a.partition("=")
+            if not v.strip().isdigit():
+                raise ValueError(f"--start-grid {a!r}: expected NAME=N (N grid points, an integer >= 2)")
+            grid[n.strip()] = int(v)
+            rig.grid_values(problem, n.strip(), int(v))
     except (rig.ManifestError, GearboxFileError, ValueError) as e:
         _fail(e)
     t0 = time.perf_counter()
-    res = rig.fit_rig(problem, max_iter=args.max_iter, progress=not args.no_progress)
+    res = rig.fit_rig(problem, max_iter=args.max_iter, progress=not args.no_progress, start_grid=grid or None)
+    if res.grid is not None:
+        b = int(np.argmin(res.grid["loss"]))
+        print("start grid: " + ", ".join(f"{n} = {v:.4g}" for n, v in zip(res.grid["names"], res.grid["values"][b]))
+              + f" of {len(res.grid['loss'])} points has the least loss ({res.grid['loss'][b]:.4g})")
     rep = rig.rig_report(problem, res)
     print(f"calibrated {', '.join(names)}, {len(problem.load_classes)} load torques and "
           f"{len(problem.channels)} transfer paths on {len(problem.amplitude)} lines of {len(fit_runs)} runs "
@@ -353,7 +364,8 @@ def cmd_calibrate(args):
         return cmd_calibrate_rig(args)
     if not args.targets:
         _fail("calibrate needs --targets FILE (line amplitudes) or --manifest FILE (recordings of a rig)")
-    for flag, v in (("--holdout", args.holdout), ("--out-config", args.out_config), ("--case", args.case)):
+    for flag, v in (("--holdout", args.holdout), ("--out-config", args.out_config), ("--case", args.case),
+                    ("--start-grid", args.start_grid)):
         if v:
             _fail(f"{flag} belongs to --manifest calibration (recordings of a rig); --targets fits one target file")
     gb, _ = _load(args)
@@ -560,6 +572,9 @@ def main(argv=None):
                    "fit and report their predicted lines against the measured ones and against the naive predictor")
     p.add_argument("--out-config", metavar="OUT.toml", type=_output, help="with --manifest: write the gearbox file "
                    "with the fitted values, for gearjax simulate/sweep --config")
+    p.add_argument("--start-grid", action="append", metavar="NAME=N", help="with --manifest: start the fit from the "
+                   "best of N values of NAME across its range (the gearbox file's [ranges]; for a loss with several "
+                   "minima, e.g. an unknown helix angle); repeat for a product grid")
     p.add_argument("--fit", required=True, help="comma-separated parameters, e.g. "
                    "mesh_damping_ratio,stiffness_density_n_per_mm_um_1,stiffness_density_n_per_mm_um_2,wear_ratio_1")
     p.add_argument("--method", choices=("lm", "adam", "lbfgs"), default="lm", help="optimiser (default lm)")

@@ -65,7 +65,11 @@ class Parameter:
     `relative`: a factor on values of the gearbox as given (its value there is 1 by
     definition, and it has no file key); `plausible` (lo, hi) in the same unit, inside
     the bounds: outside it a value is possible but most likely in the wrong unit, and the
-    gearbox file refuses it unless told `allow_implausible` (`implausible`).
+    gearbox file refuses it unless told `allow_implausible` (`implausible`);
+    `geometry`: a macro-geometry value (module, helix angle, face width) that changes the
+    contact ratio, so the number of tracked contact pairs (static) must cover every value
+    it takes: a fit of it needs a range (`fit_range`, from the gearbox file's `[ranges]`
+    table, `resolve`), and the file sizes the pairs for that range.
     """
 
     name: str
@@ -91,6 +95,7 @@ class Parameter:
     determined_se: float = 0.5
     relative: bool = False
     plausible: tuple | None = None
+    geometry: bool = False
 
     def implausible(self, value) -> str | None:
         """Why `value` (human) is implausible (`plausible`), or None."""
@@ -142,12 +147,19 @@ class Parameter:
                              "geometry): change it in the gearbox file, or on the command line with --set")
         return self.write(gearbox, op, value * self.scale + self.offset)
 
+    def _range(self) -> tuple:
+        if self.fit_range is None:
+            unit = "" if self.unit == "-" else f" {self.unit}"
+            raise ValueError(f"{self.name} is fitted within a range, and none is given: add it to the gearbox file's "
+                             f"[ranges] table, e.g. {self.name} = [lo, hi] ({self.description}, in{unit or ' its unit'})")
+        return self.fit_range
+
     def to_value(self, theta):
         """Human value of the unconstrained coordinate `theta` (traceable)."""
         if self.fit == "log":
             return jnp.exp(theta)
         if self.fit == "logit":
-            a, b = self.fit_range
+            a, b = self._range()
             return a + (b - a) * jax.nn.sigmoid(theta)
         if self.fit == "linear":
             return theta
@@ -159,7 +171,7 @@ class Parameter:
         if self.fit == "log":
             return math.log(max(v, 1e-300))
         if self.fit == "logit":
-            a, b = self.fit_range
+            a, b = self._range()
             x = (min(max(v, a + 1e-6 * (b - a)), b - 1e-6 * (b - a)) - a) / (b - a)
             return math.log(x / (1.0 - x))
         if self.fit == "linear":
@@ -341,13 +353,13 @@ _STAGE = {
     "teeth_pinion": dict(description="pinion tooth number", unit="-", kind="int", required=True, lo=5, hi=1000),
     "teeth_gear": dict(description="gear tooth number", unit="-", kind="int", required=True, lo=5, hi=1000),
     "normal_module_mm": dict(description="normal module", unit="mm", kind="pos", required=True, lo=0.05, hi=100.0, scale=1e-3,
-                             plausible=(0.2, 50.0)),
+                             plausible=(0.2, 50.0), acc=lambda: _stage_leaf("m_n"), fit="logit", geometry=True),
     "normal_pressure_angle_deg": dict(description="normal pressure angle", unit="deg", kind="pos", default=20.0,
                                       lo=10.0, hi=35.0),
     "helix_angle_deg": dict(description="helix angle (0: spur)", unit="deg", kind="num", required=True, lo=0.0,
-                            hi=45.0),
+                            hi=45.0, scale=math.pi / 180.0, acc=lambda: _stage_leaf("beta"), fit="logit", geometry=True),
     "face_width_mm": dict(description="face width", unit="mm", kind="pos", required=True, lo=0.1, hi=2000.0, scale=1e-3,
-                          plausible=(1.0, 1500.0)),
+                          plausible=(1.0, 1500.0), acc=lambda: _stage_leaf("b"), fit="logit", geometry=True),
     "profile_shift_pinion": dict(description="pinion profile-shift coefficient", unit="-", default=0.0, lo=-2.0,
                                  hi=2.0),
     "profile_shift_gear": dict(description="gear profile-shift coefficient", unit="-", default=0.0, lo=-2.0, hi=2.0),
@@ -647,6 +659,53 @@ def traced() -> tuple:
 def fittable() -> tuple:
     """Names of the parameters that a calibration may fit."""
     return tuple(n for n, p in REGISTRY.items() if p.fittable)
+
+
+def resolve(name: str, gearbox=None) -> Parameter:
+    """The registry entry `name` with the fit range the gearbox gives it (the gearbox
+    file's `[ranges]` table, `Gearbox.ranges`: the stage's own name, else the name for
+    both stages), or `get(name)` when it gives none."""
+    p = get(name)
+    ranges = dict((n, (lo, hi)) for n, lo, hi in getattr(gearbox, "ranges", ()) or ())
+    for n in (name, p.key if p.stage in (1, 2) and p.section == "stage" else None):
+        if n in ranges:
+            return dataclasses.replace(p, fit_range=ranges[n])
+    return p
+
+
+def range_names(name: str) -> tuple:
+    """The `[ranges]` names that can bound `name`: itself, and for one stage's value the
+    name for both stages."""
+    p = get(name)
+    return (name, p.key) if p.stage in (1, 2) and p.section == "stage" else (name,)
+
+
+def check_geometry_values(gearbox, name: str, values) -> None:
+    """Check that the gearbox, with the macro-geometry parameter `name` set to each of
+    the human `values`, is a valid geometry whose contact pairs its static `n_pairs`
+    covers. **Raises** `ValueError` naming the parameter, the value and what to change."""
+    from .model.geometry import check_geometry
+
+    p = get(name)
+    if not p.geometry:
+        return
+    op = _DUMMY_OP()
+    for v in np.atleast_1d(np.asarray(values, dtype=float)):
+        gb, _ = p.apply(gearbox, op, float(v))
+        for j, st in enumerate(gb.stages):
+            if p.stage not in (0, j + 1):
+                continue
+            try:
+                check_geometry(st.geometry(), st.n_pairs, f"stage {j + 1}", stage=st)
+            except ValueError as e:
+                raise ValueError(f"{name} = {float(v):g} {p.unit}: {e}. Give the range of {name} in the gearbox file's "
+                                 "[ranges] table: the file then tracks enough contact pairs for every value in it") from None
+
+
+def _DUMMY_OP():
+    from .model.gearbox import OperatingPoint
+
+    return OperatingPoint.from_human(1000.0, 1.0, 40.0)
 
 
 def file_schema() -> dict:

@@ -47,8 +47,12 @@ def test_every_entry_has_one_unit_and_one_bound():
         assert p.kind in P.KINDS
         if p.traced or p.kind in ("int", "num", "pos"):
             assert p.lo is not None and p.hi is not None and p.lo < p.hi, n
-        if p.fit == "logit":
+        if p.fit == "logit" and p.fit_range is not None:
             assert p.lo <= p.fit_range[0] < p.fit_range[1] <= p.hi, n
+        if p.fit == "logit" and p.fit_range is None:  # fitted within the gearbox file's [ranges] only
+            assert p.geometry, n
+            with pytest.raises(ValueError, match=r"\[ranges\]"):
+                p.to_value(0.0)
         if p.stage in (1, 2):  # the stage's twin and the both-stage entry say the same
             base = n.rsplit("_", 1)[0]
             twin, both = P.REGISTRY[f"{base}_{3 - p.stage}"], P.REGISTRY[base]
@@ -91,6 +95,10 @@ def test_round_trip_through_the_file_and_the_cli(name):
     new = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_flatten_with_path((gb, op))[0]}
     old = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_flatten_with_path((gb_for(name), OP))[0]}
     changed = {k for k in old if not np.array_equal(np.asarray(new[k]), np.asarray(old[k]))}
+    if p.geometry:  # the file derives these from the geometry when it builds the gearbox (fits and sweeps hold them)
+        derived = ("inertia_p", "inertia_g", "stiffness_density", "bore_radius_p", "bore_radius_g", "wear_depth",
+                   "wear_depth_gear")
+        changed = {k for k in changed if not k.endswith(derived)}
     assert len(changed) <= 2, changed
     added = set(new) - set(old)
     assert len(added) <= 2 or all(".errors_" in k for k in added), added
@@ -173,7 +181,12 @@ def test_round_trip_through_a_calibration(name):
     its model (traced under `jit`) carries it."""
     p = P.get(name)
     v = other_value(p)
-    prob = Problem(gb_for(name), _targets(), name)
+    gb = gb_for(name)
+    if p.geometry:  # fitted within the gearbox file's range, which sizes the contact pairs
+        v0 = [float(P.get(n).value(gb, OP)) for n in ([f"{name}_1", f"{name}_2"] if p.stage == 0 else [name])]
+        gb, _ = gearbox_from_dict({**BASE, "ranges": {name: [0.95 * min(v0), 1.15 * max(v0)]}})
+        v = 1.1 * min(v0)
+    prob = Problem(gb, _targets(), name)
     theta = prob.theta_of({name: v})
     assert float(prob.physical(theta)[name]) == pytest.approx(v, rel=1e-9)
     _check_set(p, jax.jit(prob.model)(theta), OP, v, rel=1e-9)
@@ -228,3 +241,61 @@ def test_plausible_ranges_lie_inside_the_bounds_and_hold_the_shipped_gearboxes()
             assert p.implausible(p.default) is None, p.name
     for f in sorted((Path(__file__).resolve().parent.parent / "calibration" / "configs").glob("*.toml")):
         gj.load_gearbox(f)  # no implausible value
+
+
+PHM_FILE = Path(__file__).resolve().parent.parent / "calibration" / "configs" / "phm09_helical.toml"
+
+
+def test_ranges_size_the_contact_pairs_and_bound_the_fit():
+    """A `[ranges]` entry on a macro-geometry value sizes the (static) contact pairs for
+    every value in it and becomes the parameter's fit range; without one, a value beyond
+    the built pairs is refused by name."""
+    base = read_gearbox_file(PHM_FILE)
+    gb0, op = gearbox_from_dict(base)
+    gb, _ = gearbox_from_dict({**base, "ranges": {"helix_angle_deg": [10.0, 35.0], "face_width_mm_2": [10.0, 40.0]}})
+    assert [s.n_pairs for s in gb0.stages] == [3, 3]
+    for j, st in enumerate(gb.stages):  # enough pairs at the range's far corner, as the file derived them
+        far = P.get(f"helix_angle_deg_{j + 1}").apply(gb, op, 35.0)[0]
+        if j == 1:
+            far = P.get("face_width_mm_2").apply(far, op, 40.0)[0]
+        eps = float(far.stages[j].geometry().eps_g)
+        assert st.n_pairs >= np.ceil(eps) and st.n_pairs > gb0.stages[j].n_pairs
+    assert P.resolve("helix_angle_deg_1", gb).fit_range == (10.0, 35.0)  # the name for both stages bounds each
+    assert P.resolve("face_width_mm_2", gb).fit_range == (10.0, 40.0)
+    assert P.resolve("face_width_mm_1", gb).fit_range is None
+    P.check_geometry_values(gb, "helix_angle_deg_1", [10.0, 35.0])
+    with pytest.raises(ValueError, match=r"helix_angle_deg_1 = 35 deg: stage 1: n_pairs = 3 .*\[ranges\]"):
+        P.check_geometry_values(gb0, "helix_angle_deg_1", [35.0])
+    with pytest.raises(SweepError, match=r"helix_angle_deg_1 = 35 deg"):
+        gj.sweep(gb0, op, grid={"helix_angle_deg_1": [20.0, 35.0]}, progress=False)
+    # the value is traced: the overlap ratio's derivative in the helix angle against finite differences, jit = eager
+    p = P.get("helix_angle_deg_1")
+
+    def eps_b(v):
+        return p.apply(gb, op, v)[0].stages[0].geometry().eps_b
+
+    g = float(jax.grad(eps_b)(20.0))
+    fd = (float(eps_b(20.0 + 1e-5)) - float(eps_b(20.0 - 1e-5))) / 2e-5
+    assert g == pytest.approx(fd, rel=1e-6)
+    assert float(jax.jit(eps_b)(23.0)) == pytest.approx(float(eps_b(23.0)), rel=1e-12)
+
+
+@pytest.mark.parametrize("ranges, extra, match", [
+    ({"helix_angel_deg": [1.0, 2.0]}, {}, "unknown parameter 'helix_angel_deg'.*helix_angle_deg"),
+    ({"mesh_damping_ratio": [0.01, 0.1]}, {}, "mesh_damping_ratio: only parameters fitted within bounds take a range"),
+    ({"helix_angle_deg_1": [30.0]}, {}, r"helix_angle_deg_1 = \[30.0\] is invalid: expected \[lo, hi\]"),
+    ({"helix_angle_deg_1": [30.0, 20.0]}, {}, "expected"),
+    ({"helix_angle_deg_1": [10.0, 50.0]}, {}, r"helix_angle_deg_1 = 50 deg is not allowed: it must lie in \[0, 45\]"),
+    ({"helix_angle_deg_1": [0.0, 30.0]}, {}, "must lie above 0"),
+    ({"helix_angle_deg_1": [22.0, 30.0]}, {}, r"does not hold the file's value helix_angle_deg_1 = 20 deg"),
+    ({"helix_angle_deg_1": [10.0, 35.0]}, {"pairs_tracked": 3}, "pairs_tracked = 3 is fewer than the 4"),
+    # the thesis gearbox's stage 2 (13 teeth) needs its profile shift at 13 deg, and at 5 deg interferes
+    ({"helix_angle_deg_2": [5.0, 20.0]}, "thesis", r"the range of helix_angle_deg_2 holds an invalid geometry at "
+     r"module 2 mm, helix 5 deg, face width 36 mm: stage 2: interference"),
+])
+def test_range_errors_name_the_key(ranges, extra, match):
+    base = read_gearbox_file(None if extra == "thesis" else PHM_FILE)
+    extra = {} if extra == "thesis" else extra
+    d = {**base, "ranges": ranges, "stage": [{**base["stage"][0], **extra}, base["stage"][1]]}
+    with pytest.raises(GearboxFileError, match=match):
+        gearbox_from_dict(d)

@@ -143,6 +143,48 @@ def test_fit_recovers_known_values_and_predicts_its_own_lines(synthetic):
         rig.predict(p, res.theta, [dataclasses.replace(p.runs[0], load="B")])
 
 
+@pytest.mark.slow
+def test_start_grid_finds_the_helix_angle_a_local_fit_misses():
+    """An unknown helix angle (stage 2, range 10-35 deg in the gearbox file): the loss has
+    several minima, the start grid's best cell holds the true 27 deg, the fit from there
+    recovers it, and the Jacobian's helix column matches finite differences."""
+    from gearjax.files.gearbox_file import gearbox_from_dict, read_gearbox_file
+
+    d = read_gearbox_file(CONFIG)
+    d["ranges"] = {"helix_angle_deg_2": [10.0, 35.0]}
+    d["stage"][1]["runout_pinion_um"] = 5.0
+    gb, _ = gearbox_from_dict(d)
+    runs = _runs(gb, (1800.0, 2700.0))
+    kw = dict(settings=gj.Settings(duration=0.105, settle=0.05, dt=1e-5), fit_loads=False, load_values={"A": 15.0})
+    names = ("helix_angle_deg_2",)
+    tp = rig.RigProblem(gb, runs, CHANNELS, names, **kw)
+    g = -5.0 + 0.5 * np.log(tp.transfer.knots / 1000.0)
+    db, failed = tp.model_db(np.concatenate([[tp._params[0].to_theta(27.0)], g]))
+    assert not failed
+    amp = iter(10 ** (db / 20))
+    measured = [dataclasses.replace(r, lines={"out": tuple(dataclasses.replace(ln, amplitude=float(next(amp)))
+                                                          for ln in r.lines["out"])}) for r in runs]
+    p = rig.RigProblem(gb, measured, CHANNELS, names, transfer=tp.transfer, **kw)
+    res = rig.fit_rig(p, max_iter=12, start_grid={"helix_angle_deg_2": 10}, progress=False)
+    v, loss = res.grid["values"][:, 0], res.grid["loss"]
+    np.testing.assert_allclose(v, 10.0 + 2.5 * (np.arange(10) + 0.5))
+    assert v[np.argmin(loss)] == pytest.approx(26.25)
+    interior_minima = np.sum((loss[1:-1] < loss[:-2]) & (loss[1:-1] < loss[2:]))
+    assert interior_minima >= 2  # more than one basin: a local fit from the wrong one would stay there
+    assert res.values["helix_angle_deg_2"] == pytest.approx(27.0, abs=1e-3)
+    assert res.rms_db(p) < 0.01 and res.determined["helix_angle_deg_2"]
+    th = res.theta.copy()
+    th[0] = p._params[0].to_theta(25.5)
+    _, J = p.residuals_and_jacobian(th)
+    e = np.zeros_like(th)
+    e[0] = 1e-5
+    fd = (p.residuals_and_jacobian(th + e, False)[0] - p.residuals_and_jacobian(th - e, False)[0]) / 2e-5
+    np.testing.assert_allclose(J[:, 0], fd, rtol=2e-4, atol=2e-4 * np.abs(fd).max())
+    with pytest.raises(ValueError, match="fitted on a log scale"):
+        rig.grid_start(rig.RigProblem(gb, measured, CHANNELS, ("mesh_damping_ratio",), **kw),
+                       {"mesh_damping_ratio": 4})
+
+
 def test_naive_predictor_takes_the_nearest_fitted_speed_of_the_same_load():
     def run(speed, load, a):
         return rig.Run("f", "healthy", speed, load, speed * 60, 40.0, {"out": (rig.Line(1, 1, 0, a, 1e-3, 10 * speed),)})
@@ -207,3 +249,8 @@ def test_cli_manifest_fit_holdout_and_fitted_config(tmp_path, capsys):
         main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio", "--holdout", "speed=45"])
     with pytest.raises(SystemExit, match="not both"):
         main(["calibrate", "--manifest", str(man), "--targets", "x.json", "--fit", "mesh_damping_ratio"])
+    with pytest.raises(SystemExit, match="helix_angle_deg_2 is fitted within a range, and none is given"):
+        main(["calibrate", "--manifest", str(man), "--fit", "helix_angle_deg_2", "--no-progress"])
+    with pytest.raises(SystemExit, match="--start-grid 'mesh_damping_ratio=x': expected NAME=N"):
+        main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio", "--start-grid",
+              "mesh_damping_ratio=x", "--no-progress"])

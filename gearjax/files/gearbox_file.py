@@ -168,9 +168,10 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
     schema = file_schema()
     top = schema[""]
     for k in data:
-        if k not in top and k not in schema:
+        if k not in top and k not in schema and k != "ranges":
             raise GearboxFileError(f"{path}: unknown top-level key '{k}'; allowed: "
-                                   f"{', '.join(sorted([*top, *(s for s in schema if s)]))}")
+                                   f"{', '.join(sorted([*top, *(s for s in schema if s), 'ranges']))}")
+    ranges = _read_ranges(path, data.get("ranges", {}))
     _check_section(path, "top level", {k: v for k, v in data.items() if k in top}, top)
     stages_raw = data.get("stage")
     if not isinstance(stages_raw, list) or len(stages_raw) != 2:
@@ -214,6 +215,7 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
         args = (st["teeth_pinion"], st["teeth_gear"], si("normal_module_mm"),
                 math.radians(st["helix_angle_deg"]), si("face_width_mm"),
                 float(st["mass_pinion_kg"]), float(st["mass_gear_kg"]))
+        kw["n_pairs"] = _pairs_for_ranges(path, where, i + 1, args, kw, ranges)
         try:
             if any(k in st for k in ("breakage_severity", "breakage_mode", "breakage_gear", "breakage_tooth")):
                 kw["breakage"] = ToothBreakage(float(val(st, "breakage_severity")), val(st, "breakage_mode"),
@@ -292,7 +294,18 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
     churning = Churning(depth=float(sec("oil", "churning_depth_mm")), coefficient=float(sec("oil", "churning_coefficient")))
     gearbox = Gearbox(stages=tuple(stages), bearings=bearings, shafts=shafts, motor=motor,
                       load_inertia=float(sec("load", "inertia_kgm2")), oil=oil, friction=friction, sensor=sensor,
-                      churning=churning)
+                      churning=churning, ranges=tuple((n, lo, hi) for n, (lo, hi) in ranges.items()))
+    for n, (lo, hi) in ranges.items():  # the file's own value must lie in its range
+        p = parameters.get(n)
+        names = [f"{n}_1", f"{n}_2"] if p.stage == 0 else [n]
+        for m in names:
+            q = parameters.get(m)
+            if q.read is None:
+                continue
+            v = float(q.value(gearbox, OperatingPoint.from_human(1000.0, 1.0, 40.0)))
+            if not lo - 1e-9 * abs(lo) <= v <= hi + 1e-9 * abs(hi):
+                raise GearboxFileError(f"{path}: [ranges] {n} = [{lo:g}, {hi:g}] does not hold the file's value {m} = "
+                                       f"{v:g} {q.unit}: the fit starts from the file's value")
     odd = _implausible_values(data, schema) + plausibility(gearbox)
     if odd and not (allow_implausible or data.get("allow_implausible", False)):
         raise GearboxFileError(f"{path}: implausible values: " + "; ".join(odd) + " If they are right, pass "
@@ -305,6 +318,84 @@ def gearbox_from_dict(data: dict, path: str = "<dict>", allow_implausible: bool 
     except ValueError as e:
         raise GearboxFileError(f"{path}: [operating_point] {e}") from None
     return gearbox, op
+
+
+# the macro-geometry values whose range sizes the tracked contact pairs, in GearStage's
+# positional order (module, helix angle, face width): (key, position in args, to SI)
+_GEOMETRY_ARGS = (("normal_module_mm", 2, 1e-3), ("helix_angle_deg", 3, math.pi / 180.0), ("face_width_mm", 4, 1e-3))
+
+
+def _read_ranges(path, table) -> dict:
+    """The `[ranges]` table: {registry name: (lo, hi)} in human units; the bounds of a fit
+    of a bounded ("logit") parameter, e.g. an unknown helix angle."""
+    if not isinstance(table, dict):
+        raise GearboxFileError(f"{path}: [ranges] must be a table of NAME = [lo, hi]")
+    out = {}
+    for n, v in table.items():
+        try:
+            p = parameters.get(n)
+        except ValueError as e:
+            raise GearboxFileError(f"{path}: [ranges] {e}") from None
+        if p.fit != "logit" or p.write is None:
+            how = f"fitted on a {p.fit} scale and needs no range" if p.fit else "not fitted"
+            raise GearboxFileError(f"{path}: [ranges] {n}: only parameters fitted within bounds take a range "
+                                   f"(`gearjax parameters` marks them); {n} is {how}")
+        if not (isinstance(v, list) and len(v) == 2 and all(_number(x) for x in v) and v[0] < v[1]):
+            raise GearboxFileError(f"{path}: [ranges] {n} = {v!r} is invalid: expected [lo, hi] with lo < hi, in "
+                                   f"{p.unit} ({p.description})")
+        try:
+            p.check(v, f"[ranges] {n}")
+        except ValueError as e:
+            raise GearboxFileError(f"{path}: {e}") from None
+        if n.startswith("helix_angle_deg") and v[0] <= 0.0:
+            raise GearboxFileError(f"{path}: [ranges] {n} = {v!r}: the range of a helix angle must lie above 0 (a spur "
+                                   "stage is built as such and has no helix angle to fit)")
+        out[n] = (float(v[0]), float(v[1]))
+    return out
+
+
+def _pairs_for_ranges(path, where, stage: int, args, kw, ranges):
+    """The contact pairs to track for a stage whose module, helix angle or face width has
+    a range: enough for every value in it (the largest ceil(eps_gamma) over the range's
+    corners, and 9 helix angles across its range, since eps_alpha falls as eps_beta rises),
+    checking that each of those geometries is valid. None (the default) without a range."""
+    given = kw.get("n_pairs")
+    box = {}
+    for key, pos, to_si in _GEOMETRY_ARGS:
+        name = f"{key}_{stage}" if f"{key}_{stage}" in ranges else key
+        if name in ranges:
+            box[pos] = (ranges[name], to_si, name)
+    if not box:
+        return given
+    if args[3] == 0.0:
+        raise GearboxFileError(f"{path}: [ranges] a spur stage ({where}) has no macro-geometry to fit")
+    axes = []
+    for pos in (2, 3, 4):
+        if pos in box:
+            (lo, hi), to_si, _ = box[pos]
+            vals = np.linspace(lo, hi, 9) if pos == 3 else np.array([lo, hi])
+            axes.append([float(x) * to_si for x in vals])
+        else:
+            axes.append([args[pos]])
+    need = 1
+    rest = {k: v for k, v in kw.items() if k not in ("n_pairs", "breakage")}
+    for m_n in axes[0]:
+        for beta in axes[1]:
+            for b in axes[2]:
+                a = list(args)
+                a[2], a[3], a[4] = m_n, beta, b
+                try:
+                    st = GearStage(*a, stiffness_density=1.0e10, name=where, **rest)
+                except ValueError as e:
+                    raise GearboxFileError(
+                        f"{path}: [ranges] the range of {', '.join(v[2] for v in box.values())} holds an invalid "
+                        f"geometry at module {m_n * 1e3:g} mm, helix {math.degrees(beta):g} deg, face width "
+                        f"{b * 1e3:g} mm: {e}") from None
+                need = max(need, st.n_pairs)
+    if given is not None and given < need:
+        raise GearboxFileError(f"{path}: [{where}] pairs_tracked = {given} is fewer than the {need} contact pairs the "
+                               "[ranges] of its geometry reach; raise it or leave it out")
+    return need if given is None else given
 
 
 def _with_file_errors(stage, st: dict, val, i: int):

@@ -315,7 +315,9 @@ class Gearbox(eqx.Module):
     `stages`: (stage 1, stage 2); `bearings`: supports of pinion 1, gear 1, pinion 2,
     gear 2; `shafts`: motor-pinion 1 (k1, c1), gear 1-pinion 2 (k2, c2), gear 2-load
     (k3, c3); `motor`; `load_inertia` (kg m^2); `oil`; `friction` model;
-    `mesh_stiffness` model; `sensor`; `churning` (`Churning`, default none).
+    `mesh_stiffness` model; `sensor`; `churning` (`Churning`, default none); `ranges`
+    ((name, lo, hi), ...) the fit ranges of registry parameters in their human units
+    (static; the gearbox file's `[ranges]` table, read by `gearjax.parameters.resolve`).
     """
 
     stages: tuple
@@ -328,6 +330,7 @@ class Gearbox(eqx.Module):
     mesh_stiffness: AbstractMeshStiffness = ContactLineStiffness()
     sensor: Sensor = eqx.field(default_factory=Sensor)  # a factory: no JAX array is made at import
     churning: Churning = Churning()
+    ranges: tuple = eqx.field(static=True, default=())
 
     def __check_init__(self):
         if len(self.stages) != 2 or len(self.bearings) != 4 or len(self.shafts) != 3:

@@ -323,7 +323,11 @@ class RigProblem:
         self.gearbox, self.runs, self.channels = gearbox, list(runs), tuple(channels)
         self.settings = settings or Settings(duration=0.105, settle=0.05, dt=1e-5)
         self.names = fitted_parameters(names) if names else ()
-        self._params = tuple(parameters.get(n) for n in self.names)
+        self._params = tuple(parameters.resolve(n, gearbox) for n in self.names)
+        for p in self._params:
+            if p.geometry:
+                p._range()  # a macro-geometry value is fitted within the gearbox file's range
+                parameters.check_geometry_values(gearbox, p.name, p.fit_range)
         self.priors = dict(priors or {})
         for n in self.priors:
             if n not in self.names:
@@ -506,12 +510,13 @@ class RigProblem:
             rows[c * (K - 2):(c + 1) * (K - 2), self.n_sim + c * K:self.n_sim + (c + 1) * K] = DB * D / self.smoothness_db
         return rows
 
-    def residuals_and_jacobian(self, theta, jacobian: bool = True):
+    def residuals_and_jacobian(self, theta, jacobian: bool = True, log_amplitudes=None):
         """Weighted residuals (targets, then priors, then smoothness rows) and their
         Jacobian over theta (None when `jacobian` is False); a failed simulation gives
-        residuals of 1e3 so the optimiser backs off."""
+        residuals of 1e3 so the optimiser backs off. `log_amplitudes` (la, failed): the
+        model's lines at `theta` when already simulated (`grid_start`)."""
         theta = jnp.asarray(theta, dtype=float)
-        la, failed = self._jit_logamp(theta)
+        la, failed = self._jit_logamp(theta) if log_amplitudes is None else log_amplitudes
         g = self.ln_gains(theta)
         Wg = np.asarray(self.W)
         mdb = DB * (np.asarray(la) + np.sum(Wg * np.asarray(g)[self.channel_index], axis=1))
@@ -610,7 +615,7 @@ class RigProblem:
 def _gearbox_at(gearbox, names, theta_phys):
     gb, op = gearbox, OperatingPoint.from_human(1000.0, 1.0, 40.0)
     for i, n in enumerate(names):
-        p = parameters.get(n)
+        p = parameters.resolve(n, gearbox)
         gb, op = p.apply(gb, op, p.to_value(theta_phys[i]))
     return gb
 
@@ -644,6 +649,15 @@ def _lines_impl(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names
 _lines = jax.jit(_lines_impl, static_argnames=("names", "specs", "times"))
 
 
+@functools.partial(jax.jit, static_argnames=("names", "specs", "times"))
+def _lines_grid(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times):
+    """`_lines_impl` vmapped over a batch of registry-parameter coordinates (G, n)."""
+    def one(tp):
+        return _lines_impl(tp, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times)
+
+    return jax.vmap(one)(theta_phys)
+
+
 @functools.partial(jax.jit, static_argnames=("names", "specs", "times", "fit_loads"))
 def _lines_jac(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times, fit_loads):
     def f(tp, ll):
@@ -663,7 +677,7 @@ class RigResult:
     the data, holds the value), `at_bound` (by name), `transfer_db` (C, K) and
     `transfer_se_db` (C, K), `residuals_db` (per target, model - measured; 0 for an upper
     bound the model respects), `model` (amplitudes), `loss`, `iterations`, `history`,
-    `condition`, `message`."""
+    `condition`, `message`, `grid` (the start grid's table, `grid_start`, or None)."""
 
     theta: np.ndarray
     values: dict
@@ -680,24 +694,109 @@ class RigResult:
     history: list
     condition: float
     message: str
+    grid: dict | None = None
 
     def rms_db(self, problem, detected_only: bool = True) -> float:
         m = ~problem.upper if detected_only else np.ones(len(self.residuals_db), bool)
         return float(np.sqrt(np.mean(self.residuals_db[m] ** 2))) if m.any() else float("nan")
 
 
-def fit_rig(problem: RigProblem, max_iter: int = 20, tol: float = 1e-4, theta0=None, progress: bool = True
-            ) -> RigResult:
+def grid_values(problem: RigProblem, name: str, n: int) -> np.ndarray:
+    """`n` values of the fitted parameter `name` (human units) at the centres of `n` equal
+    cells of its fit range (a bounded, "logit" parameter: the gearbox file's `[ranges]`)."""
+    if name not in problem.names:
+        raise ValueError(f"grid over {name!r}, which is not fitted ({', '.join(problem.names)})")
+    p = problem._params[problem.names.index(name)]
+    if p.fit != "logit":
+        raise ValueError(f"grid over {name!r}: a start grid needs a parameter fitted within a range (a logit one, "
+                         f"e.g. a macro-geometry value with a [ranges] entry); {name} is fitted on a {p.fit} scale")
+    if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 2):
+        raise ValueError(f"grid over {name!r}: {n!r} points; give an integer >= 2")
+    lo, hi = p._range()
+    return lo + (hi - lo) * (np.arange(n) + 0.5) / n
+
+
+def grid_start(problem: RigProblem, grid: dict, theta0=None, progress: bool = True) -> tuple:
+    """The best start of a fit among a grid of values of bounded parameters, for a loss
+    with several minima (the helix angle sets the overlap ratio, and each mesh harmonic
+    goes through zeros of a sinc-like factor of it, `docs/guide/rig-calibration.md`).
+
+    `grid` {name: n points (`grid_values`) or a sequence of human values}; the other
+    coordinates stay at `theta0` (default `problem.theta0()`). Every grid point's model is
+    simulated in one vmapped, compiled call, its transfer path solved (variable
+    projection) and its loss computed. **Returns** `(theta, table)`: the coordinates of
+    the grid point of least loss (transfer path included) and {"names", "values" (G, n)
+    human, "loss" (G,), "failed" (G,)}."""
+    import itertools
+
+    th0 = problem.theta0() if theta0 is None else np.asarray(theta0, float)
+    names = list(grid)
+    axes = [grid_values(problem, n, v) if isinstance(v, (int, np.integer)) else np.asarray(v, float).ravel()
+            for n, v in grid.items()]
+    for n, a in zip(names, axes):
+        p = problem._params[problem.names.index(n)] if n in problem.names else None
+        if p is None:
+            raise ValueError(f"grid over {n!r}, which is not fitted ({', '.join(problem.names)})")
+        if a.size < 1:
+            raise ValueError(f"grid over {n!r}: no values")
+        p.check(a, f"grid over {n}")
+        if p.fit == "logit":
+            lo, hi = p._range()
+            if np.any(a <= lo) or np.any(a >= hi):
+                raise ValueError(f"grid over {n!r}: the values must lie inside its fit range ({lo:g}, {hi:g}) {p.unit}")
+    values = np.array(list(itertools.product(*axes)), float)
+    T = np.tile(th0[:problem.n_phys], (len(values), 1))
+    for k, n in enumerate(names):
+        i = problem.names.index(n)
+        T[:, i] = [problem._params[i].to_theta(v) for v in values[:, k]]
+    bar = progress_bar(progress, 1, f"start grid ({len(values)} points)")
+    full = np.concatenate([th0, np.zeros(max(0, problem.n_sim + problem.n_transfer - len(th0)))])
+    a = problem._sim_args(jnp.asarray(full))
+    LA, failed = _lines_grid(jnp.asarray(T), *a[1:], **problem._static)
+    LA, failed = np.asarray(LA), np.asarray(failed)
+    bar.update(1)
+    bar.close()
+    losses, thetas = [], []
+    for g in range(len(values)):
+        la = LA[g][problem.sim_index, problem.channel_index, problem.spec_index]
+        th = full.copy()
+        th[:problem.n_phys] = T[g]
+        if problem.fit_transfer:
+            th[problem.n_sim:] = problem.solve_transfer(la)
+        r, _ = problem.residuals_and_jacobian(th, jacobian=False, log_amplitudes=(la, failed[g]))
+        losses.append(math.inf if failed[g] else 0.5 * float(r @ r))
+        thetas.append(th)
+    if not np.isfinite(losses).any():
+        raise RuntimeError("the simulation fails at every point of the start grid: move the stiffness or damping into "
+                           "a stable range")
+    best = int(np.argmin(losses))
+    return thetas[best], {"names": names, "values": values, "loss": np.array(losses), "failed": failed}
+
+
+def fit_rig(problem: RigProblem, max_iter: int = 20, tol: float = 1e-4, theta0=None, progress: bool = True,
+            start_grid: dict | None = None) -> RigResult:
     """Fit `problem` by Levenberg-Marquardt with variable projection: at every trial point
     of the simulated parameters (registry parameters and load torques) the transfer path
     is the exact linear least-squares solution given them (`RigProblem.solve_transfer`),
     and the steps are taken in the simulated parameters only, on the Jacobian projected
     off the transfer path's columns (Kaufman's approximation). The transfer path then
     costs no simulation tangents and no iterations of its own. Stops when the loss falls
-    by less than the fraction `tol` in an iteration, or after `max_iter` iterations."""
+    by less than the fraction `tol` in an iteration, or after `max_iter` iterations.
+    `start_grid` {name: points}: start from the best point of that grid (`grid_start`;
+    the result's `grid` holds its table)."""
     if not (isinstance(max_iter, int) and max_iter >= 1):
         raise ValueError(f"max_iter = {max_iter!r}: must be an integer >= 1")
     th = problem.theta0() if theta0 is None else np.asarray(theta0, float)
+    table = None
+    if start_grid:
+        th, table = grid_start(problem, start_grid, th, progress)
+        res = _fit_from(problem, th, max_iter, tol, progress)
+        res.grid = table
+        return res
+    return _fit_from(problem, th, max_iter, tol, progress)
+
+
+def _fit_from(problem, th, max_iter, tol, progress):
     n_s = problem.n_sim
     if n_s == 0:
         res, J = problem.residuals_and_jacobian(th)
@@ -768,10 +867,10 @@ def _result(problem, theta, res, J, history, iterations):
     se = dict(zip(keys, np.sqrt(np.maximum(np.diag(cov_p), 0.0)).tolist()))
     determined, prior_held, at_bound = {}, {}, {}
     for i, n in enumerate(problem.names):
-        p = parameters.get(n)
+        p = problem._params[i]
         determined[n] = bool(se_t[i] < p.determined_se)
         prior_held[n] = bool(n in problem.priors and se[n] > 0.7 * problem.priors[n][1])
-        lo, hi = p.lo, p.hi
+        lo, hi = p.fit_range if p.fit == "logit" and p.fit_range is not None else (p.lo, p.hi)
         v = vals[n]
         span = (hi - lo) if (hi is not None and lo is not None) else abs(v)
         at_bound[n] = bool((hi is not None and v >= hi - 1e-3 * abs(hi)) or (lo not in (None, 0) and v <= lo * 1.001)
@@ -802,7 +901,7 @@ def _result(problem, theta, res, J, history, iterations):
     if held:
         msg += f"; held by their prior rather than the data: {', '.join(held)}"
     if bad:
-        warnings.warn(msg, stacklevel=3)
+        warnings.warn(msg, stacklevel=4)
     return RigResult(np.asarray(theta), vals, se, determined, prior_held, at_bound, DB * g, DB * g_se, resid,
                      10 ** (model_db / 20), loss, iterations, history, cond, msg)
 
@@ -910,4 +1009,7 @@ def rig_report(problem: RigProblem, result: RigResult) -> dict:
                                                     "std_error_db": result.transfer_se_db[i].tolist()}
                                            for i, c in enumerate(problem.channels)}},
             "rms_db": result.rms_db(problem), "loss": result.loss, "iterations": result.iterations,
-            "condition": result.condition, "message": result.message, "targets": rows}
+            "condition": result.condition, "message": result.message, "targets": rows,
+            **({"start_grid": {"names": list(result.grid["names"]), "values": result.grid["values"].tolist(),
+                               "loss": [x if math.isfinite(x) else None for x in result.grid["loss"].tolist()]}}
+               if result.grid is not None else {})}

@@ -287,6 +287,11 @@ def sweep(gearbox, op, grid: dict | None = None, points: list | None = None, set
     `runner` a `Runner` to reuse (no new trace).
     """
     p = plan(grid, points, settings)
+    for i, n in enumerate(p.names):  # a macro-geometry value must keep within the tracked contact pairs
+        try:
+            parameters.check_geometry_values(gearbox, n, np.unique(p.values[:, i]))
+        except ValueError as e:
+            raise SweepError(str(e)) from None
     if chunk is None:
         chunk = default_chunk(settings)
     if not (isinstance(chunk, (int, np.integer)) and chunk >= 1):
