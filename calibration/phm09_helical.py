@@ -9,10 +9,13 @@ shaft) x 3 speeds x 2 load classes, both accelerometers; model `configs/phm09_he
    line (`gearjax.workflows.rig.measure`).
 2. Healthy joint fit (`RigProblem`, 6 runs x 2 channels): the mesh damping ratio, both
    stiffness densities, the eccentricities of the input pinion and of the 24T pinion (the
-   healthy box's sideband sources), one load torque per load class, and a log-gain
-   transfer path per channel; priors from the manifest.
-3. Leave-one-speed-out: fit the same problem on two speeds, predict the third, against
-   the naive predictor that reuses the nearest fitted speed's measured amplitude.
+   healthy box's sideband sources), the unknown helix angle (one for both stages, within
+   the gearbox file's range, started from the best of a 10-point grid across it), one
+   load torque per load class, and a log-gain transfer path per channel; priors from the
+   manifest.
+3. Leave-one-speed-out: fit the same problem (start grid included) on two speeds,
+   predict the third, against the naive predictor that reuses the nearest fitted speed's
+   measured amplitude.
 4. Fault severities relative to the healthy fit: with every healthy value held, fit the
    24T pinion's breakage severity (chipped, broken and, as the baseline, healthy runs)
    and the input pinion's eccentricity (bent shaft and healthy runs), per case and speed.
@@ -39,15 +42,22 @@ from gearjax.workflows import rig
 HERE = Path(__file__).resolve().parent
 MANIFEST = HERE / "manifests" / "phm09_runs.toml"
 NAMES = ("mesh_damping_ratio", "stiffness_density_n_per_mm_um_1", "stiffness_density_n_per_mm_um_2",
-         "runout_pinion_um_1", "runout_pinion_um_2")
+         "runout_pinion_um_1", "runout_pinion_um_2", "helix_angle_deg")
+# the helix angle's loss has several minima (docs/guide/rig-calibration.md): start from the
+# best of 10 values across the gearbox file's range
+GRID = {"helix_angle_deg": 10}
 START = {"runout_pinion_um_1": 5.0, "runout_pinion_um_2": 5.0}  # um, ASSUMED start (a grade-6 gear's order)
 SPEEDS = (30.0, 40.0, 50.0)
+# 0.105 s after 0.05 s at dt = 20 us: half the cost of the rig default (10 us); at the start
+# values the six healthy runs' detected lines move by 0.37 dB RMS (1.5 dB at most) between the two
+SETTINGS = gj.Settings(duration=0.105, settle=0.05, dt=2e-5)
 
 
 def healthy_problem(man, runs, **kw):
     gb, _ = gj.load_gearbox(man.gearbox, values=START)
     pri = {n: v for n, v in man.priors.items() if n in NAMES}
-    return rig.RigProblem(gb, runs, man.channels, NAMES, man.loads, pri, uncertainty_db=man.uncertainty_db, **kw)
+    return rig.RigProblem(gb, runs, man.channels, NAMES, man.loads, pri, settings=SETTINGS,
+                          uncertainty_db=man.uncertainty_db, **kw)
 
 
 def severity_fits(problem, res, runs, case, name, max_iter, progress):
@@ -143,7 +153,7 @@ def main(argv=None):
 
     t = time.perf_counter()
     p = healthy_problem(man, healthy)
-    res = rig.fit_rig(p, max_iter=args.max_iter, progress=prog)
+    res = rig.fit_rig(p, max_iter=args.max_iter, progress=prog, start_grid=GRID)
     rep = rig.rig_report(p, res)
     times["healthy joint fit"] = time.perf_counter() - t
 
@@ -153,10 +163,11 @@ def main(argv=None):
         fit_runs = [r for r in healthy if r.speed_hz != s]
         held = [r for r in healthy if r.speed_hz == s]
         ph = healthy_problem(man, fit_runs, transfer=p.transfer)
-        rh = rig.fit_rig(ph, max_iter=args.max_iter, progress=prog)
+        rh = rig.fit_rig(ph, max_iter=args.max_iter, progress=prog, start_grid=GRID)
         h = rig.holdout_report(ph, rh, held)
         h["fit_rms_db"] = rh.rms_db(ph)
         h["values"] = rh.values
+        h["grid_best"] = float(rh.grid["values"][int(np.argmin(rh.grid["loss"])), 0])
         holdouts[f"{s:g}"] = h
     times["leave-one-speed-out (3 fits)"] = time.perf_counter() - t
 
@@ -199,6 +210,11 @@ def results_page(p, res, rep, holdouts, sev, seconds, times):
             md.append(f"| {lab}, {c.name} | {int(mm.sum())} | {np.sqrt(np.mean(r[mm] ** 2)):.2f} | "
                       f"{np.max(np.abs(r[mm])):.1f} |")
         md.append(f"| {lab}, both | {int(m.sum())} | {np.sqrt(np.mean(r[m] ** 2)):.2f} | {np.max(np.abs(r[m])):.1f} |")
+    if res.grid is not None:
+        md += ["", "Start grid over the helix angle (every other value at its start; the transfer path solved at each "
+               "point):", "", "| helix_angle_deg | " + " | ".join(f"{v:.2f}" for v in res.grid["values"][:, 0]) + " |",
+               "|---" * (1 + len(res.grid["loss"])) + "|",
+               "| loss | " + " | ".join(f"{x:.4g}" for x in res.grid["loss"]) + " |"]
     md += ["", "Transfer path (dB re 1 V/N, +- one standard error) at the knots:", "",
            "| knot (Hz) | " + " | ".join(c.name for c in p.channels) + " |", "|---" * (1 + len(p.channels)) + "|"]
     for k, f in enumerate(p.transfer.knots):
@@ -207,9 +223,11 @@ def results_page(p, res, rep, holdouts, sev, seconds, times):
     md += ["", "## Leave one speed out", "",
            "Fit the healthy runs of two speeds, predict both load classes and channels of the third. Naive: the "
            "measured amplitude of the same line at the nearest fitted speed (same load class and channel).", "",
-           "| held-out speed | lines | fit RMS (dB) | prediction RMS (dB) | naive RMS (dB) |", "|---|---|---|---|---|"]
+           "| held-out speed | lines | fit RMS (dB) | prediction RMS (dB) | naive RMS (dB) | helix (deg): grid best, "
+           "fitted |", "|---|---|---|---|---|---|"]
     for s, h in holdouts.items():
-        md.append(f"| {s} Hz | {h['n_lines']} | {h['fit_rms_db']:.2f} | {h['rms_db']:.2f} | {h['naive_rms_db']:.2f} |")
+        md.append(f"| {s} Hz | {h['n_lines']} | {h['fit_rms_db']:.2f} | {h['rms_db']:.2f} | {h['naive_rms_db']:.2f} | "
+                  f"{h['grid_best']:.2f}, {h['values']['helix_angle_deg']:.2f} |")
     md += ["", "## Fault severities relative to the healthy fit", "",
            "Every healthy value held (gearbox, loads, transfer paths); one parameter fitted per case and speed to "
            "its two runs (both load classes, both channels), relative to the healthy fit: each line's target is the "

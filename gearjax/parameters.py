@@ -673,13 +673,6 @@ def resolve(name: str, gearbox=None) -> Parameter:
     return p
 
 
-def range_names(name: str) -> tuple:
-    """The `[ranges]` names that can bound `name`: itself, and for one stage's value the
-    name for both stages."""
-    p = get(name)
-    return (name, p.key) if p.stage in (1, 2) and p.section == "stage" else (name,)
-
-
 def check_geometry_values(gearbox, name: str, values) -> None:
     """Check that the gearbox, with the macro-geometry parameter `name` set to each of
     the human `values`, is a valid geometry whose contact pairs its static `n_pairs`
@@ -689,7 +682,7 @@ def check_geometry_values(gearbox, name: str, values) -> None:
     p = get(name)
     if not p.geometry:
         return
-    op = _DUMMY_OP()
+    op = _dummy_op()
     for v in np.atleast_1d(np.asarray(values, dtype=float)):
         gb, _ = p.apply(gearbox, op, float(v))
         for j, st in enumerate(gb.stages):
@@ -702,7 +695,7 @@ def check_geometry_values(gearbox, name: str, values) -> None:
                                  "[ranges] table: the file then tracks enough contact pairs for every value in it") from None
 
 
-def _DUMMY_OP():
+def _dummy_op():
     from .model.gearbox import OperatingPoint
 
     return OperatingPoint.from_human(1000.0, 1.0, 40.0)

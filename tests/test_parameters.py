@@ -250,7 +250,7 @@ def test_ranges_size_the_contact_pairs_and_bound_the_fit():
     """A `[ranges]` entry on a macro-geometry value sizes the (static) contact pairs for
     every value in it and becomes the parameter's fit range; without one, a value beyond
     the built pairs is refused by name."""
-    base = read_gearbox_file(PHM_FILE)
+    base = {k: v for k, v in read_gearbox_file(PHM_FILE).items() if k != "ranges"}
     gb0, op = gearbox_from_dict(base)
     gb, _ = gearbox_from_dict({**base, "ranges": {"helix_angle_deg": [10.0, 35.0], "face_width_mm_2": [10.0, 40.0]}})
     assert [s.n_pairs for s in gb0.stages] == [3, 3]

@@ -236,21 +236,30 @@ def test_cli_manifest_fit_holdout_and_fitted_config(tmp_path, capsys):
 
     man = _manifest(tmp_path, CH, [("helical_1_30hz_High_1.zip", 30), ("helical_1_50hz_High_1.zip", 50)])
     out, js = tmp_path / "fitted.toml", tmp_path / "fit.json"
-    main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio", "--max-iter", "2", "--holdout",
-          "speed=50", "--out-config", str(out), "--json", str(js), "--no-progress"])
+    main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio,helix_angle_deg", "--max-iter", "2",
+          "--start-grid", "helix_angle_deg=3", "--holdout", "speed=50", "--out-config", str(out), "--json", str(js),
+          "--no-progress"])
     text = capsys.readouterr().out
     assert "held out speed = 50.0: RMS prediction error" in text
     rep = json.loads(js.read_text())
+    grid = rep["start_grid"]  # 3 helix angles at the centres of thirds of the file's range, 10-35 deg
+    np.testing.assert_allclose(np.array(grid["values"])[:, 0], 10.0 + 25.0 * (np.arange(3) + 0.5) / 3)
+    best = grid["values"][int(np.argmin(grid["loss"]))][0]
+    assert f"start grid: helix_angle_deg = {best:.4g} of 3 points has the least loss" in text
     value = rep["parameters"]["mesh_damping_ratio"]["value"]
+    helix = rep["parameters"]["helix_angle_deg"]["value"]
+    assert 10.0 < helix < 35.0
     assert rep["holdout"]["n_lines"] > 0 and np.isfinite(rep["holdout"]["rms_db"])
-    gb, _ = gj.load_gearbox(out)  # the fitted file loads and carries the fitted value
+    gb, _ = gj.load_gearbox(out)  # the fitted file loads and carries the fitted values and the ranges
     assert float(gb.stages[0].damping_ratio) == pytest.approx(value, rel=1e-9)
+    assert np.degrees(float(gb.stages[1].beta)) == pytest.approx(helix, rel=1e-9)
+    assert gb.ranges == (("helix_angle_deg", 10.0, 35.0),)
     with pytest.raises(SystemExit, match="holdout speed=45: no run"):
         main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio", "--holdout", "speed=45"])
     with pytest.raises(SystemExit, match="not both"):
         main(["calibrate", "--manifest", str(man), "--targets", "x.json", "--fit", "mesh_damping_ratio"])
-    with pytest.raises(SystemExit, match="helix_angle_deg_2 is fitted within a range, and none is given"):
-        main(["calibrate", "--manifest", str(man), "--fit", "helix_angle_deg_2", "--no-progress"])
+    with pytest.raises(SystemExit, match="face_width_mm_2 is fitted within a range, and none is given"):
+        main(["calibrate", "--manifest", str(man), "--fit", "face_width_mm_2", "--no-progress"])
     with pytest.raises(SystemExit, match="--start-grid 'mesh_damping_ratio=x': expected NAME=N"):
         main(["calibrate", "--manifest", str(man), "--fit", "mesh_damping_ratio", "--start-grid",
               "mesh_damping_ratio=x", "--no-progress"])

@@ -649,15 +649,6 @@ def _lines_impl(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names
 _lines = jax.jit(_lines_impl, static_argnames=("names", "specs", "times"))
 
 
-@functools.partial(jax.jit, static_argnames=("names", "specs", "times"))
-def _lines_grid(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times):
-    """`_lines_impl` vmapped over a batch of registry-parameter coordinates (G, n)."""
-    def one(tp):
-        return _lines_impl(tp, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times)
-
-    return jax.vmap(one)(theta_phys)
-
-
 @functools.partial(jax.jit, static_argnames=("names", "specs", "times", "fit_loads"))
 def _lines_jac(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times, fit_loads):
     def f(tp, ll):
@@ -722,11 +713,15 @@ def grid_start(problem: RigProblem, grid: dict, theta0=None, progress: bool = Tr
     goes through zeros of a sinc-like factor of it, `docs/guide/rig-calibration.md`).
 
     `grid` {name: n points (`grid_values`) or a sequence of human values}; the other
-    coordinates stay at `theta0` (default `problem.theta0()`). Every grid point's model is
-    simulated in one vmapped, compiled call, its transfer path solved (variable
-    projection) and its loss computed. **Returns** `(theta, table)`: the coordinates of
-    the grid point of least loss (transfer path included) and {"names", "values" (G, n)
-    human, "loss" (G,), "failed" (G,)}."""
+    coordinates stay at `theta0` (default `problem.theta0()`). At every grid point the
+    model is simulated through the fit's own compiled function (every run's simulation of
+    that point in one vmapped call; no new compilation), its transfer path solved
+    (variable projection) and its loss computed. The grid points run one after another:
+    a vmap over them as well wedged XLA:CPU's thread pool on the 2-core development
+    machine (jaxlib 0.10.2: the process sat idle in `BlockUntilReady` on its third call).
+    **Returns** `(theta, table)`: the coordinates of the grid point of least loss
+    (transfer path included) and {"names", "values" (G, n) human, "loss" (G,), "failed"
+    (G,)}."""
     import itertools
 
     th0 = problem.theta0() if theta0 is None else np.asarray(theta0, float)
@@ -749,23 +744,23 @@ def grid_start(problem: RigProblem, grid: dict, theta0=None, progress: bool = Tr
     for k, n in enumerate(names):
         i = problem.names.index(n)
         T[:, i] = [problem._params[i].to_theta(v) for v in values[:, k]]
-    bar = progress_bar(progress, 1, f"start grid ({len(values)} points)")
     full = np.concatenate([th0, np.zeros(max(0, problem.n_sim + problem.n_transfer - len(th0)))])
-    a = problem._sim_args(jnp.asarray(full))
-    LA, failed = _lines_grid(jnp.asarray(T), *a[1:], **problem._static)
-    LA, failed = np.asarray(LA), np.asarray(failed)
-    bar.update(1)
-    bar.close()
-    losses, thetas = [], []
+    losses, thetas, failed = [], [], []
+    bar = progress_bar(progress, len(values), "start grid")
     for g in range(len(values)):
-        la = LA[g][problem.sim_index, problem.channel_index, problem.spec_index]
         th = full.copy()
         th[:problem.n_phys] = T[g]
+        la, f = problem._jit_logamp(jnp.asarray(th))
+        la, f = np.asarray(la), bool(f)
+        failed.append(f)
+        bar.update(1)
         if problem.fit_transfer:
             th[problem.n_sim:] = problem.solve_transfer(la)
-        r, _ = problem.residuals_and_jacobian(th, jacobian=False, log_amplitudes=(la, failed[g]))
-        losses.append(math.inf if failed[g] else 0.5 * float(r @ r))
+        r, _ = problem.residuals_and_jacobian(th, jacobian=False, log_amplitudes=(la, f))
+        losses.append(math.inf if f else 0.5 * float(r @ r))
         thetas.append(th)
+    bar.close()
+    failed = np.array(failed)
     if not np.isfinite(losses).any():
         raise RuntimeError("the simulation fails at every point of the start grid: move the stiffness or damping into "
                            "a stable range")

@@ -93,8 +93,10 @@ fig.tight_layout()
 # `calibration/phm09_helical.py` fits an assumed-dimension model
 # (`calibration/configs/phm09_helical.toml`) jointly to the six healthy recordings (three
 # speeds, two load classes, both accelerometers) with a transfer path per channel and a
-# torque per load class (docs "Calibration on a test rig"), predicts each speed from the
-# other two, and fits the fault severities relative to the healthy fit. Rerun it to refresh
+# torque per load class (docs "Calibration on a test rig"); the unpublished helix angle is
+# fitted too, from the best point of a 10-value start grid across the gearbox file's range
+# (its loss has several minima). It predicts each speed from the other two, and fits the
+# fault severities relative to the healthy fit. Rerun it to refresh
 # the stored results read here; one line is measured again from its recording to show the
 # stored targets are the recordings' lines.
 
@@ -112,7 +114,7 @@ if DATA.exists() and RESULTS.exists():
                  and r["stage"] == 1 and r["harmonic"] == 1 and r["sideband"] == 0)
     print(f"40 Hz High, output plate, 1x f_m1: measured now {float(lines.harmonics[0, 0]):.6g} V, "
           f"stored target {first['measured']:.6g} V")
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = plt.subplots(1, 4, figsize=(19, 4.2))
     for ax, ch in zip(axes[:2], ("input_plate", "output_plate")):
         rr = [r for r in rows if r["channel"] == ch and not r["upper_bound"]]
         m = np.array([r["measured"] for r in rr])
@@ -134,6 +136,16 @@ if DATA.exists() and RESULTS.exists():
     axes[2].set_xticks(xx, [f"{s} Hz held out" for s in hs])
     axes[2].set_ylabel("RMS error of the held-out lines (dB)")
     axes[2].legend(fontsize=7)
+    grid = stored["healthy"].get("start_grid")
+    if grid is not None:
+        v = np.array(grid["values"])[:, 0]
+        axes[3].plot(v, grid["loss"], "o-", label="start grid")
+        fitted = stored["healthy"]["parameters"]["helix_angle_deg"]["value"]
+        axes[3].axvline(fitted, color="tab:red", lw=1, label=f"fitted {fitted:.2f} deg")
+        axes[3].set_xlabel("helix angle (deg), both stages")
+        axes[3].set_ylabel("loss at the start values")
+        axes[3].set_title("healthy fit: start grid")
+        axes[3].legend(fontsize=7)
     fig.tight_layout()
     print(stored["healthy"]["message"])
     for s, h in hs.items():
