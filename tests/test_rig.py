@@ -89,36 +89,26 @@ def synthetic():
     return p, truth, K
 
 
-LOAD_FD = ("with EHL friction the load column of the sidebands does not converge under finite differences: on "
-           "the stage-2 1x lower sideband FD gives 0.1244 and 0.1214 at steps 1e-4 and 1e-5 against 0.1173 from "
-           "jax.jacfwd (harmonic rows within 1e-3); XuKahramanEHL and MixedEHL alike, while with constant or no "
-           "friction FD at 1e-5 and jacfwd agree to 5 digits: the EHL coefficient is not smooth in the load at "
-           "that scale; not yet located")
+# The step of the log-load column: with EHL friction the lines have a kink in the load
+# 5e-6 below this point in ln T (1800 rpm, 11.1 N m): on the stage-2 1x lower sideband
+# d ln A / d ln T is 0.01521 below it and 0.01351 above it (differences at 2e-6 steps), so
+# central differences at steps 1e-4 and 1e-5 give 0.1244 and 0.1214 (in the residual's
+# units), at 1e-6 0.11732, which is jax.jacfwd's value to 5 digits (and so on every line).
+# With constant friction, or at 2700 rpm, every step agrees. What switches there is not
+# located yet.
+STEPS = (1e-5, 1e-6, 1e-5, 1e-5)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("i", [0, pytest.param(1, marks=pytest.mark.xfail(strict=True, reason=LOAD_FD)), 2, 3],
-                         ids=["stiffness", "log-load", "knot-0", "knot-1"])
+@pytest.mark.parametrize("i", [0, 1, 2, 3], ids=["stiffness", "log-load", "knot-0", "knot-1"])
 def test_jacobian_matches_finite_differences(synthetic, i):
     p, truth, K = synthetic
     th = truth + np.concatenate([[0.2, -0.3], 0.1 * np.ones(K)])
     _, J = p.residuals_and_jacobian(th)
     e = np.zeros_like(th)
-    e[i] = 1e-5
-    fd = (p.residuals_and_jacobian(th + e, False)[0] - p.residuals_and_jacobian(th - e, False)[0]) / 2e-5
+    e[i] = STEPS[i]
+    fd = (p.residuals_and_jacobian(th + e, False)[0] - p.residuals_and_jacobian(th - e, False)[0]) / (2 * STEPS[i])
     np.testing.assert_allclose(J[:, i], fd, rtol=2e-4, atol=2e-4 * np.abs(fd).max())
-
-
-@pytest.mark.slow
-def test_load_column_of_the_harmonics_matches_finite_differences(synthetic):
-    p, truth, K = synthetic
-    th = truth + np.concatenate([[0.2, -0.3], 0.1 * np.ones(K)])
-    _, J = p.residuals_and_jacobian(th)
-    e = np.zeros_like(th)
-    e[1] = 1e-4
-    fd = (p.residuals_and_jacobian(th + e, False)[0] - p.residuals_and_jacobian(th - e, False)[0]) / 2e-4
-    h = np.array([ln.sideband == 0 for ln in p.lines] + [False] * (len(fd) - len(p.lines)))
-    np.testing.assert_allclose(J[h, 1], fd[h], rtol=1e-3)
 
 
 @pytest.mark.slow
