@@ -72,7 +72,13 @@ def _runs(gb, speeds, load="A"):
 def synthetic():
     """A small problem whose 'measured' lines are the model's own at known values:
     stiffness density 2 at 8 N/(mm um), load 15 N m, a transfer path linear in ln f."""
-    gb, _ = gj.load_gearbox(CONFIG, values={"runout_pinion_um_2": 5.0})
+    from gearjax.files.gearbox_file import gearbox_from_dict, read_gearbox_file, set_values
+
+    # without the file's helix-angle range: 3 + 3 contact pairs (the range tracks 4 + 4, which
+    # are never all in contact at the file's 20 deg and cost a third more time)
+    d = {k: v for k, v in read_gearbox_file(CONFIG).items() if k != "ranges"}
+    gb, _ = gearbox_from_dict(set_values(d, {"runout_pinion_um_2": 5.0}))
+    assert [s.n_pairs for s in gb.stages] == [3, 3]
     runs = _runs(gb, (1800.0, 2700.0))
     kw = dict(settings=gj.Settings(duration=0.105, settle=0.05, dt=1e-5), smoothness_db=3.0)
     truth_p = rig.RigProblem(gb, runs, CHANNELS, ("stiffness_density_n_per_mm_um_2",), {"A": (15.0, None, None)}, **kw)
