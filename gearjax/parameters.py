@@ -673,6 +673,17 @@ def resolve(name: str, gearbox=None) -> Parameter:
     return p
 
 
+def fit_entries(names, gearbox) -> tuple:
+    """The entries of the fitted `names`, each with the range the gearbox gives it
+    (`resolve`); a macro-geometry value needs one, and the tracked contact pairs must
+    hold both its ends (`check_geometry_values`). **Raises** `ValueError` naming it."""
+    out = tuple(resolve(n, gearbox) for n in names)
+    for p in out:
+        if p.geometry:
+            check_geometry_values(gearbox, p.name, p._range())
+    return out
+
+
 def check_geometry_values(gearbox, name: str, values) -> None:
     """Check that the gearbox, with the macro-geometry parameter `name` set to each of
     the human `values`, is a valid geometry whose contact pairs its static `n_pairs`

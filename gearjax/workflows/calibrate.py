@@ -88,11 +88,7 @@ class Problem:
         if not (isinstance(detect_ratio, (int, float)) and math.isfinite(detect_ratio) and detect_ratio >= 1):
             raise ValueError(f"detect_ratio = {detect_ratio!r}: must be a number >= 1")
         self.gearbox, self.targets, self.names, self.settings = gearbox, targets, fitted_parameters(names), settings
-        self._params = tuple(parameters.resolve(n, gearbox) for n in self.names)
-        for p in self._params:
-            if p.geometry:
-                p._range()  # a macro-geometry value is fitted within the gearbox file's range
-                parameters.check_geometry_values(gearbox, p.name, p.fit_range)
+        self._params = parameters.fit_entries(self.names, gearbox)
         self.priors = dict(priors or {})
         for n in self.priors:
             if n not in self.names:

@@ -323,11 +323,7 @@ class RigProblem:
         self.gearbox, self.runs, self.channels = gearbox, list(runs), tuple(channels)
         self.settings = settings or Settings(duration=0.105, settle=0.05, dt=1e-5)
         self.names = fitted_parameters(names) if names else ()
-        self._params = tuple(parameters.resolve(n, gearbox) for n in self.names)
-        for p in self._params:
-            if p.geometry:
-                p._range()  # a macro-geometry value is fitted within the gearbox file's range
-                parameters.check_geometry_values(gearbox, p.name, p.fit_range)
+        self._params = parameters.fit_entries(self.names, gearbox)
         self.priors = dict(priors or {})
         for n in self.priors:
             if n not in self.names:
@@ -785,10 +781,9 @@ def fit_rig(problem: RigProblem, max_iter: int = 20, tol: float = 1e-4, theta0=N
     table = None
     if start_grid:
         th, table = grid_start(problem, start_grid, th, progress)
-        res = _fit_from(problem, th, max_iter, tol, progress)
-        res.grid = table
-        return res
-    return _fit_from(problem, th, max_iter, tol, progress)
+    res = _fit_from(problem, th, max_iter, tol, progress)
+    res.grid = table
+    return res
 
 
 def _fit_from(problem, th, max_iter, tol, progress):
