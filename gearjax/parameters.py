@@ -523,7 +523,8 @@ def _entries() -> dict:
         Parameter("oil_name", "name of the lubricant (for the record; default the grade's)", "-", section="oil",
                   key="name", kind="str"),
         Parameter("oil_grade", "a named oil grade that gives the two viscosities and the density (VG100EP, VG320EP, "
-                  "VG650EP, VG1000EP: thesis Table 4-5); keys given beside it override its values", "-",
+                  "VG650EP, VG1000EP: thesis Table 4-5); keys given beside it override its values; a sweep takes it as a "
+                  "category of names", "-",
                   section="oil", key="grade", kind="str"),
         Parameter("oil_viscosity_40c_cst", "kinematic viscosity of the oil at 40 degC (needed unless a grade is given)", "cSt", 0.0, 1e5, lo_open=True,
                   section="oil", key="viscosity_40c_cst", kind="pos", required=False, scale=1e-6,

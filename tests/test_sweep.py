@@ -253,3 +253,42 @@ def test_failures_keep_finished_chunks_and_leave_no_empty_parts_folder(thesis, t
     assert run.calls == 2  # chunks 0 (damaged) and 2; chunk 1 was kept
     assert not parts.exists() and out.exists()
     np.testing.assert_allclose(ds.rms.values, grid["wear_ratio_1"])
+
+
+def test_oil_grade_is_swept_as_a_category(thesis, tmp_path):
+    """`oil_grade` takes grade names; each point equals a simulation of the gearbox file
+    loaded with that grade, the Dataset labels the axis by name and carries the grade's
+    viscosities and density along it, a point list and the command line take it too, and
+    an unknown name or a grade swept beside one of its own parameters is an error."""
+    gb, op = thesis
+    grid = {"oil_grade": ["VG100EP", "vg1000ep"], "speed_rpm": [1485.0]}
+    ds = sweep(gb, op, grid=grid, settings=S, progress=False)
+    assert ds.harmonic_amplitude.dims[:2] == ("oil_grade", "speed_rpm")
+    assert list(ds.oil_grade.values) == ["VG100EP", "VG1000EP"]
+    np.testing.assert_array_equal(ds.oil_viscosity_40c_cst.values, [100.0, 1000.0])
+    np.testing.assert_array_equal(ds.oil_density_15c_kg_per_l.values, [0.885, 0.927])
+    lines = {}
+    for grade in ("VG100EP", "VG1000EP"):
+        g, o = gj.load_gearbox(values={"oil_grade": grade})
+        r = gj.simulate(g, o, duration=S.duration, settle=S.settle, dt=S.dt)
+        lines[grade] = np.asarray(gj.mesh_lines(r).harmonics)
+        np.testing.assert_allclose(ds.harmonic_amplitude.sel(oil_grade=grade, speed_rpm=1485.0).values, lines[grade],
+                                   rtol=1e-9)
+    assert np.max(np.abs(lines["VG1000EP"] / lines["VG100EP"] - 1)) > 1e-3  # the grade matters: not a no-op
+    pts = sweep(gb, op, points=[{"oil_grade": "VG1000EP"}], settings=S, progress=False)
+    assert list(pts.oil_grade.values) == ["VG1000EP"] and float(pts.oil_viscosity_100c_cst[0]) == 71.0
+    np.testing.assert_allclose(pts.harmonic_amplitude.isel(point=0).values, lines["VG1000EP"], rtol=1e-9)
+    with pytest.raises(SweepError, match="oil_grade = 'SAE30' is not known; known: VG100EP"):
+        sweep(gb, op, grid={"oil_grade": ["SAE30"]}, settings=S, progress=False)
+    with pytest.raises(SweepError, match="oil_grade sets oil_viscosity_40c_cst: sweep either"):
+        sweep(gb, op, grid={"oil_grade": ["VG100EP"], "oil_viscosity_40c_cst": [90.0]}, settings=S, progress=False)
+    out = tmp_path / "g.nc"
+    cmd, env = _cli("sweep", "--grid", "oil_grade=VG320EP,VG650EP", "--out", str(out), "--duration", "0.02",
+                    "--settle", "0.01", "--no-progress")
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    saved = xr.load_dataset(out)
+    assert list(saved.oil_grade.values) == ["VG320EP", "VG650EP"]
+    cmd, env = _cli("sweep-plot", str(out), "--out", str(tmp_path / "g.png"))
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

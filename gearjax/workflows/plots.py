@@ -104,10 +104,11 @@ def plot_sweep(path, ds, x: str | None = None, source: str = "sweep"):
     sb = sb.stack(curve=others) if others else sb.expand_dims(curve=[0])
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     xs = ds[x].values
-    unit = ds[x].attrs.get("units", "")
+    unit = ds[x].attrs.get("units", "-")
     for j, stage in enumerate(ds.stage.values):
         for c in range(h.sizes["curve"]):
-            lab = "" if not others else ", ".join(f"{n}={v:g}" for n, v in zip(others, np.atleast_1d(h.curve.values[c])))
+            lab = "" if not others else ", ".join(f"{n}={v}" if isinstance(v, str) else f"{n}={v:g}"
+                                                  for n, v in zip(others, np.atleast_1d(h.curve.values[c])))
             for i, hh in enumerate(ds.harmonic.values):
                 axes[0, j].plot(xs, h.sel(stage=stage, harmonic=hh).isel(curve=c), marker="o", ms=3,
                                 label=f"{hh}x f_m{stage}" + (f" ({lab})" if lab else ""))

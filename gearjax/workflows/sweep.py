@@ -10,7 +10,12 @@ Swept parameters: any that the parameter registry marks as traced
 (`gearjax.parameters.traced()`, `gearjax parameters` on the command line), by its
 registry name and in its unit, validated against its bounds before anything runs; for
 example `wear_ratio_1`, `breakage_severity_1`, `speed_rpm`, `mesh_damping_ratio` (both
-stages), `stiffness_density_n_per_mm_um_2`, `bearing_stiffness_scale`.
+stages), `stiffness_density_n_per_mm_um_2`, `bearing_stiffness_scale`. One category:
+`oil_grade` takes grade names (`VG100EP`, `VG320EP`, `VG650EP`, `VG1000EP`; thesis Table
+4-5), each standing for its two viscosities and its density (`CATEGORIES`), which are
+swept as those three traced parameters; the Dataset has the names as the dimension's
+labels and the three values as coordinates along it. The pressure-viscosity coefficient
+follows the grade through its correlation unless the gearbox gives one.
 
 Results are an `xarray.Dataset` (`harmonic_amplitude`, `sideband_amplitude`, `rms`,
 `status` ok / diverged / max_steps), with the swept parameters as dimensions (grid) or
@@ -60,6 +65,7 @@ import numpy as np
 from .. import parameters
 from .._progress import progress_bar
 from ..model.faults import gearbox_sideband_shafts
+from ..model.friction import OIL_GRADES
 from ..model.simulate import Settings, Status, simulate
 from ..signal.spectrum import mesh_lines, rms
 
@@ -93,6 +99,38 @@ def _parameter(name) -> parameters.Parameter:
                          "in the gearbox file or with --set, or sweep a parameter that `gearjax parameters` marks "
                          "for sweeps")
     return p
+
+
+# A category: a sweep name whose values are labels, each standing for values of traced
+# parameters (their registry names and, per label, their values in the registry's units).
+CATEGORIES = {
+    "oil_grade": (("oil_viscosity_40c_cst", "oil_viscosity_100c_cst", "oil_density_15c_kg_per_l"),
+                  {k: v for k, v in OIL_GRADES.items()}),
+}
+
+
+def _category(name, labels):
+    """`(labels, values (n, k))` of category `name` for the given labels (normalised: case,
+    spaces and hyphens as `oil_grade` reads them). **Raises** `SweepError` for an unknown label."""
+    cols, table = CATEGORIES[name]
+    labels = [labels] if isinstance(labels, str) else list(labels)
+    if not labels:
+        raise SweepError(f"{name}: needs at least one value")
+    out = []
+    for lab in labels:
+        key = str(lab).replace(" ", "").replace("-", "").upper()
+        if key not in table:
+            raise SweepError(f"{name} = {lab!r} is not known; known: {', '.join(table)}")
+        out.append(key)
+    return out, np.array([table[k] for k in out], dtype=float)
+
+
+def _check_names(names):
+    """A category and one of the parameters it sets cannot be swept together."""
+    for c, (cols, _) in CATEGORIES.items():
+        both = [n for n in cols if c in names and n in names]
+        if both:
+            raise SweepError(f"{c} sets {', '.join(both)}: sweep either the category or those parameters, not both")
 
 
 def _check_values(name, values):
@@ -143,6 +181,9 @@ def parse_grid(items) -> dict:
         if "=" not in text:
             raise SweepError(f"--grid {text!r}: needs NAME=RANGE, e.g. wear_ratio_1=0:0.1:11")
         name, rng = (x.strip() for x in text.split("=", 1))
+        if name in CATEGORIES:
+            grid[name] = _category(name, [x.strip() for x in rng.split(",") if x.strip()])[0]
+            continue
         _parameter(name)
         grid[name] = parse_range(rng, name)
     return grid
@@ -150,13 +191,16 @@ def parse_grid(items) -> dict:
 
 @dataclasses.dataclass
 class Plan:
-    """What a sweep runs: parameter `names`, the `values` (n_points, n_params) in human
-    units, the `grid` axes (None for a list of points) and the settings."""
+    """What a sweep runs: the traced parameter `names`, the `values` (n_points, n_params)
+    in human units, the `grid` axes (None for a list of points; a category's axis holds its
+    labels), the settings, and per category swept `labels` {name: (labels per axis value
+    or per point, its parameter names)}."""
 
     names: tuple
     values: np.ndarray
     grid: dict | None
     settings: Settings
+    labels: dict = dataclasses.field(default_factory=dict)
 
     def __len__(self):
         return len(self.values)
@@ -169,19 +213,39 @@ def plan(grid: dict | None = None, points: list | None = None, settings: Setting
     if grid is not None:
         if not grid:
             raise SweepError("the grid has no parameters")
-        axes = {n: _check_values(n, v) for n, v in grid.items()}
-        names = tuple(axes)
-        values = np.array(list(itertools.product(*axes.values())), dtype=float)
-        return Plan(names, values, axes, settings)
+        _check_names(tuple(grid))
+        axes, blocks, labels = {}, [], {}
+        for n, v in grid.items():
+            if n in CATEGORIES:
+                labs, vals = _category(n, v)
+                axes[n] = np.array(labs)
+                labels[n] = (tuple(labs), CATEGORIES[n][0])
+                blocks.append((CATEGORIES[n][0], vals))
+            else:
+                axes[n] = _check_values(n, v)
+                blocks.append(((n,), axes[n][:, None]))
+        names = tuple(c for cols, _ in blocks for c in cols)
+        rows = [np.concatenate([blocks[j][1][i] for j, i in enumerate(idx)])
+                for idx in itertools.product(*(range(len(b[1])) for b in blocks))]
+        return Plan(names, np.array(rows, dtype=float), axes, settings, labels)
     if not points:
         raise SweepError("the point list is empty")
-    names = tuple(points[0])
+    keys = tuple(points[0])
     for k, p in enumerate(points):
-        if tuple(p) != names:
-            raise SweepError(f"point {k}: has parameters {sorted(p)}, point 0 has {sorted(names)}; all points need the "
+        if tuple(p) != keys:
+            raise SweepError(f"point {k}: has parameters {sorted(p)}, point 0 has {sorted(keys)}; all points need the "
                              "same parameters")
-    cols = {n: _check_values(n, [p[n] for p in points]) for n in names}
-    return Plan(names, np.stack([cols[n] for n in names], axis=1), None, settings)
+    _check_names(keys)
+    cols, labels = {}, {}
+    for n in keys:
+        if n in CATEGORIES:
+            labs, vals = _category(n, [p[n] for p in points])
+            labels[n] = (tuple(labs), CATEGORIES[n][0])
+            cols.update({c: vals[:, j] for j, c in enumerate(CATEGORIES[n][0])})
+        else:
+            cols[n] = _check_values(n, [p[n] for p in points])
+    names = tuple(cols)
+    return Plan(names, np.stack([cols[n] for n in names], axis=1), None, settings, labels)
 
 
 class Runner:
@@ -412,16 +476,22 @@ def _dataset(p: Plan, results, n_chunks, chunk, gearbox_file):
               "side": ["lower", "upper"]}
     if p.grid is not None:
         shape = tuple(len(v) for v in p.grid.values())
-        dims = p.names
+        dims = tuple(p.grid)
         coords.update({n: v for n, v in p.grid.items()})
+        for c, (labs, cols) in p.labels.items():  # a category's values, along its axis
+            _, vals = _category(c, labs)
+            coords.update({n: (c, vals[:, j]) for j, n in enumerate(cols)})
     else:
         shape, dims = (len(p),), ("point",)
         coords["point"] = np.arange(len(p))
         coords.update({n: ("point", p.values[:, i]) for i, n in enumerate(p.names)})
+        coords.update({c: ("point", np.array(labs)) for c, (labs, _) in p.labels.items()})
     data = {n: (dims + extra[n], cat[n].reshape(shape + cat[n].shape[1:])) for n in cat}
     ds = xr.Dataset(data, coords=coords)
     for n in p.names:
         ds[n].attrs.update(units=parameters.get(n).unit, long_name=parameters.get(n).description)
+    for c in p.labels:
+        ds[c].attrs.update(long_name=parameters.get(c).description)
     ds["harmonic_amplitude"].attrs.update(units="m/s^2 (sensor units)", long_name="mesh-harmonic amplitude")
     ds["sideband_amplitude"].attrs.update(units="m/s^2 (sensor units)", long_name="sideband amplitude i f_m -+ k f_r")
     ds["rms"].attrs.update(units="m/s^2 (sensor units)", long_name="RMS of the sensor signal")
@@ -431,5 +501,5 @@ def _dataset(p: Plan, results, n_chunks, chunk, gearbox_file):
     if gearbox_file is not None:
         text = Path(gearbox_file).read_text()
     ds.attrs.update(gearjax_version=__version__, gearbox_file=text, chunk=chunk,
-                    settings=json.dumps(dataclasses.asdict(s)), swept=" ".join(p.names))
+                    settings=json.dumps(dataclasses.asdict(s)), swept=" ".join(p.grid or p.names))
     return ds
