@@ -4,10 +4,10 @@ tests/test_calibrate.py::test_synthetic_recovery_from_the_default_start).
 
 Truth: mesh damping 0.065, stiffness density x1.06 (stage 1) and x0.95 (stage 2) of the
 ISO value, stage-1 pinion wear 3 % of L_CD, on the thesis gearbox. Targets: 1x-3x harmonics
-and +-1 sidebands of both stages at 1485 and 3590 rpm (3x f_m1 on the 10.4 kHz stage-1 mesh
+and +-1 sidebands of both stages at 1485 and 3590 rpm (3x f_m1, 10.4 kHz, on the 10.5 kHz stage-1 mesh
 mode there, so the damping is observable), 3 % multiplicative noise (seed 0). Writes
 `results/synthetic_targets.json` (a target file `gearjax calibrate` reads), and
-`results/synthetic.{json,md,png}`. Run: `python calibration/synthetic.py` (about 4 minutes
+`results/synthetic.{json,md,png}`. Run: `python calibration/synthetic.py` (3.5 minutes
 on the 2-core development machine).
 """
 

@@ -7,8 +7,8 @@ inertia, the three torsional stiffnesses (the two rubber couplings and the inter
 shaft) and the stiffness of each of the four bearings (the same in x, y, z). They are
 fitted in log coordinates by bounded least squares with the derivatives of the natural
 frequencies (`gj.natural_frequencies`, `jax.jacfwd` through the eigenvalues), inside
-physical ranges, with a weak prior (a factor 10 per standard deviation) towards the
-present values so that the smallest change that meets the facts is found, and with modes 7
+physical ranges, with a weak prior (a factor 10 per standard deviation) towards first
+guesses (`ASSUMED`) so that the smallest change that meets the facts is found, and with modes 7
 and 11 kept at least 15 % away from 2871 Hz (so that exactly the thesis's three modes are
 near it).
 
@@ -17,9 +17,9 @@ controller (a 2 Hz pole of gearjax's drive, absent from the thesis's model) is n
 
     python calibration/thesis_modes.py [--out calibration/results]
 
-Writes `thesis_modes.{md,json}`. `calibration/configs/thesis_gearbox_modal.toml` is the
-embedded gearbox with the fitted values rounded to three digits (the page's last column
-gives its modes).
+Writes `thesis_modes.{md,json}`. The embedded gearbox file holds the fitted values rounded to
+three digits (the page's last column gives its modes); the fit starts from, and its prior is
+centred on, first guesses (`ASSUMED`), not on the file's values.
 """
 
 from __future__ import annotations
@@ -57,9 +57,10 @@ PARAMS = (
 )
 
 
-# the values the embedded gearbox file assumes (the fit's start and the prior's centre)
+# first guesses (the fit's start and the prior's centre): a 15 kW generator rotor through
+# the rig's 3.678 speed-up gearbox, rubber jaw couplings, G J / L of a 60 mm intermediate
+# shaft, 1e8 N/m rolling bearings
 ASSUMED = np.array([2.0, 1.0e4, 4.3e4, 1.0e4, 1e8, 1e8, 1e8, 1e8])
-MODAL_FILE = pathlib.Path(__file__).parent / "configs" / "thesis_gearbox_modal.toml"
 
 
 def present(gb):
@@ -116,7 +117,7 @@ def main(argv=None):
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     gb, op = gj.load_gearbox()
-    gb_file, _ = gj.load_gearbox(MODAL_FILE)  # the fit's values, rounded, in a gearbox file
+    gb_file = gb  # the embedded file holds the fit's values, rounded
     x_file = present(gb_file)
     x0 = ASSUMED
     t0 = time.perf_counter()
@@ -131,7 +132,7 @@ def main(argv=None):
     ok_f1 = abs(f_after[0] / F1 - 1) <= TOL_F1
     ok_f2 = all(abs(f / F2M - 1) <= TOL_F2M for f in near)
     at_bound = [n for (n, (lo, hi)), v in zip(PARAMS, x) if v <= lo * 1.001 or v >= hi * 0.999]
-    res = dict(values=dict(zip([n for n, _ in PARAMS], x.tolist())), present=dict(zip([n for n, _ in PARAMS],
+    res = dict(values=dict(zip([n for n, _ in PARAMS], x.tolist())), first_guess=dict(zip([n for n, _ in PARAMS],
                x0.tolist())), ranges={n: list(r) for n, r in PARAMS}, modes_before_hz=f_before.tolist(),
                modes_after_hz=f_after.tolist(), file_values=dict(zip([n for n, _ in PARAMS], x_file.tolist())),
                modes_file_hz=f_file.tolist(), first_mode_ok=bool(ok_f1), modes_near_2fm1_ok=bool(ok_f2),
@@ -142,11 +143,11 @@ def main(argv=None):
              "gearbox fitted to the two modal facts of thesis 5.9 (first mode 84.6 Hz; modes 8-10 near "
              f"2 f_m1 = 2871 Hz), {sol.nfev} evaluations, {wall:.0f} s on this machine "
              "(most of it compiling the eigenvalues' Jacobian).", "",
-             "| value | range | assumed (embedded file) | fitted | thesis_gearbox_modal.toml |", "|---|---|---|---|---|"]
+             "| value | range | first guess | fitted | embedded file |", "|---|---|---|---|---|"]
     for (n, (lo, hi)), a, b, c in zip(PARAMS, x0, x, x_file):
         lines.append(f"| {n} | {lo:.3g} - {hi:.3g} | {a:.4g} | {b:.4g} | {c:.4g} |")
     lines += ["", f"At a bound: {', '.join(at_bound) if at_bound else 'none'}.", "",
-              "| mode | assumed (Hz) | fitted (Hz) | thesis_gearbox_modal.toml (Hz) | fitted: dominant DOFs (kinetic "
+              "| mode | first guess (Hz) | fitted (Hz) | embedded file (Hz) | fitted: dominant DOFs (kinetic "
               "energy) |", "|---|---|---|---|---|"]
     for k in range(len(f_after)):
         dom = ", ".join(f"{nm} {e:.2f}" for nm, e in m.dominant(k + 1))

@@ -27,7 +27,7 @@ def table(sidebands=(0,), speeds=(1485.0, 1200.0), harmonics=(1, 2, 3)):
     return targets_from_rows(rows, "synthetic")
 
 
-# The second speed puts 3x f_m1 (10.4 kHz) on the stage-1 mesh mode (`gj.modes`, FRF), the only
+# The second speed puts 3x f_m1 (10.4 kHz) on the stage-1 mesh mode (10.5 kHz; `gj.modes`, FRF), the only
 # place where the mesh damping shows in the 1x-3x lines; see test_damping_needs_a_resonance.
 SPEEDS = (1485.0, 3590.0)
 
@@ -47,17 +47,15 @@ def synthetic(thesis):
 @pytest.mark.slow
 def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     """The acceptance case: 1x-3x harmonics and +-1 sidebands of both stages at two speeds,
-    3 % noise, from the default gearbox. Measured: damping 0.0647 (truth 0.065), stiffness
-    1.058 / 0.960 (1.06 / 0.95), wear 2.989 % (3 %), loss 1.80, 12 + 4 Levenberg-Marquardt
-    iterations (damping held first, `fit`'s `hold_first`), 126 s on the 2-core machine
-    (this file alone, empty compilation cache).
+    3 % noise, from the default gearbox. Measured: damping 0.0681 (truth 0.065), stiffness
+    1.060 / 0.963 (1.06 / 0.95), wear 3.109 % (3 %), loss 0.673 (the truth's 1.886), 10
+    Levenberg-Marquardt iterations in all (damping held first, `fit`'s `hold_first`), 64 s
+    on the 2-core machine (warm compilation cache).
 
     For a uniformly worn gearbox the model's +-f_r lines are mostly Hann leakage of the
-    harmonics (no tooth-to-tooth variation): 23 of the 24 sideband targets lie below twice the
+    harmonics (no tooth-to-tooth variation): all 24 sideband targets lie below twice the
     leakage envelope of their harmonic and enter as upper bounds (calibrate module
-    docstring); fitted as values they put the fit into a wrong minimum (loss 2114). The one
-    detected, 3x f_m2 - f_r2 at 3590 rpm (4.8 x the envelope), is a line of the model and is
-    fitted as a value."""
+    docstring)."""
     sb = synthetic.targets.sideband != 0
     assert not np.any(synthetic.upper[~sb])
     assert np.mean(synthetic.upper[sb]) > 0.9
@@ -73,13 +71,16 @@ def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     up = res.upper
     assert res.residuals_db.shape == (36,) and np.all(np.abs(res.residuals_db[~up]) < 5 * SIGMA_DB)
     assert np.all(res.residuals_db[up] < 5 * SIGMA_DB)  # the undetected sidebands respect their bounds
-    assert res.history[-1] < 0.01 * res.history[0]
+    # the fit ends at least as low as the truth's own loss (the noise puts the truth above
+    # the minimum): it found the truth's basin, not a local minimum above it
+    r_truth = np.asarray(jax.jit(synthetic.residuals)(synthetic.theta_of(TRUTH)))
+    assert res.history[-1] <= 0.5 * float(r_truth @ r_truth) and res.history[-1] < res.history[0]
 
 
 @pytest.mark.slow
 def test_damping_needs_a_resonance(thesis):
     """Away from a mesh resonance the 1x-3x lines hardly depend on the mesh damping (under
-    0.13 dB per e-fold at 1200-1560 rpm): with targets at 1485 and 1200 rpm the
+    0.10 dB per e-fold at 1200-1560 rpm): with targets at 1485 and 1200 rpm the
     information matrix at the truth leaves damping undetermined (standard error over a
     factor 1.65) while stiffness and wear are determined, and `information` says so."""
     gb, _ = thesis

@@ -120,8 +120,8 @@ def test_fused_and_by_stage_forms_agree_with_errors():
 def test_exact_gears_give_the_model_without_errors():
     """Zero errors on every gear (the pair-by-pair path) and exact gears with the linear
     mesh law (the model before contact loss) give the same simulation to 1e-12: the states
-    q relative to their size (measured 4.7e-16), the accelerations as forces relative to
-    the mesh force (m a / F, measured 1e-13). The accelerations themselves agree to 1.7e-11
+    q relative to their size (measured 9.7e-16), the accelerations as forces relative to
+    the mesh force (m a / F, measured 4.1e-14). The accelerations themselves agree to 3.8e-12
     of their own size: they are the small sum of mesh, bearing and inertia forces a hundred
     times larger, which the two compiled graphs add in different orders."""
     kw = dict(duration=0.02, settle=0.01)
@@ -148,7 +148,7 @@ def _te(resp, gb, j=0):
             + s.hand * np.tan(float(g.beta_b)) * (q[:, bp + 2] - q[:, bg + 2]))
 
 
-QS_RPM = 300.0  # quasi-static: shaft order 5 Hz and 1x f_m1 290 Hz, below every mode of the gearbox
+QS_RPM = 300.0  # quasi-static: shaft order 5 Hz below every mode; 1x f_m1 290 Hz below all but the first (84.7 Hz, the load on its coupling)
 QS_OP = gj.OperatingPoint.from_human(QS_RPM, 1000.0, 60.0)  # static deflection above the 10 um errors
 QS_GB = eqx.tree_at(lambda g: g.friction, GB, gj.NoFriction())
 
@@ -157,7 +157,7 @@ QS_GB = eqx.tree_at(lambda g: g.friction, GB, gj.NoFriction())
 def test_runout_shows_in_the_quasi_static_transmission_error():
     """Runout e cos(theta + psi) of pinion 1 at 300 rpm: the mesh force is constant, so the
     deflection the bodies show along the line of action is -e cos(theta + psi) at the
-    pinion's shaft order. Measured: amplitude 5.0008 um of 5, phase 1.6 deg behind."""
+    pinion's shaft order. Measured: amplitude 5.0001 um of 5, phase 0.5 deg behind."""
     fr = QS_RPM / 60
     z = GB.stages[0].z_p
     for psi in (0.0, 1.0):
@@ -174,9 +174,9 @@ def test_runout_shows_in_the_quasi_static_transmission_error():
 def test_runout_sidebands_grow_linearly_and_turn_with_the_phase():
     """Stage-1 mesh-force sidebands f_m1 +- f_r1 at the thesis point (friction off, so the
     model is linear in the runout below contact loss): the complex change from the exact
-    gearbox grows as 1 : 2 : 4 with 1, 2, 4 um (measured within 0.8 %); a phase step psi
+    gearbox grows as 1 : 2 : 4 with 1, 2, 4 um (measured within 1.1 %); a phase step psi
     turns the upper sideband by +psi and the lower by -psi (modulation by e cos(theta +
-    psi); measured 56.6 deg for 57.3)."""
+    psi); measured 55.8 and 57.2 deg for 57.3)."""
     gb0 = eqx.tree_at(lambda g: g.friction, GB, gj.NoFriction())
     z = GB.stages[0].z_p
     out = {}
@@ -208,8 +208,8 @@ def test_one_displaced_tooth_in_the_synchronous_average():
     revolution (period z p_bt) has the amplitudes
     `A_n = (2 e / z) |sinc(n eps_a / z) sinc(n eps_b / z)|` (normalised sinc) at shaft
     order n, and the event is centred where the tooth's pair is mid-contact,
-    `theta_k = (k p_bt + (L_CD + B)/2 - phase) / r_bp`. Measured: orders 1-7 within 0.12 %,
-    the event 0.03 rad (a quarter of a tooth pitch) after theta_k."""
+    `theta_k = (k p_bt + (L_CD + B)/2 - phase) / r_bp`. Measured: orders 1-7 within 0.39 %,
+    the event 0.014 rad (an eighth of a tooth pitch) after theta_k."""
     st = GB.stages[0]
     g, z, k = st.geometry(), st.z_p, 10
     pitch = np.zeros(z)

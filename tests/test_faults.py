@@ -207,13 +207,14 @@ def test_modes(linear):
     lm, md = linear
     f = md.frequency_hz
     assert np.all(np.diff(f) >= 0) and f[0] > 0
-    assert 10 < f[1] < 20  # the first flexible (drive-train torsion) mode, 15.4 Hz
-    assert 7e3 < f[-1] < 20e3  # the design notes' range of the highest mode, 7-20 kHz (12.1 kHz: docs/model/numerics.md)
+    assert 80 < f[1] < 90  # the first flexible mode (the load against the drive), 84.7 Hz
+    assert 7e3 < f[-1] < 20e3  # the design notes' range of the highest mode, 7-20 kHz (12.6 kHz: docs/model/numerics.md)
     np.testing.assert_allclose(md.shapes.T @ lm.M @ md.shapes, np.eye(18), atol=1e-9)
     np.testing.assert_allclose(md.energy.sum(axis=0), 1.0)
     # the modal (proportional-damping) estimate against the exact damped poles, modes with zeta < 0.1:
-    # measured worst case 1.9 % in frequency and 0.013 in damping ratio (the 1496 Hz mesh mode,
-    # where mesh and bearing damping are far from proportional); pure bearing modes agree exactly
+    # measured worst case 0.45 % in frequency (the 10.5 kHz mesh mode) and 0.002 in damping ratio
+    # (the 3015 Hz one), where mesh and bearing damping are far from proportional; pure bearing
+    # modes agree exactly
     poles = md.poles[md.poles.imag > 0]
     for k in np.nonzero(md.damping_ratio < 0.1)[0]:
         p = poles[np.argmin(np.abs(np.abs(poles) - 2 * np.pi * f[k]))]
@@ -232,9 +233,9 @@ def test_natural_frequencies_are_those_of_modes_and_differentiable(linear, thesi
 
     def f(x):
         g = eqx.tree_at(lambda g: (g.load_inertia, g.bearings[0].stiffness), gb, (x[0], jnp.full(3, 1.0) * x[1]))
-        return gj.natural_frequencies(g, op)[jnp.array([1, 7, 9])]  # 15.4, 1496 and 1678 Hz
+        return gj.natural_frequencies(g, op)[jnp.array([1, 7, 9])]  # 84.7, 2334 and 2842 Hz
 
-    x0 = jnp.array([2.0, 1e8])
+    x0 = jnp.array([float(gb.load_inertia), float(gb.bearings[0].stiffness[0])])
     J = np.asarray(jax.jacfwd(jax.jit(f))(x0))
     for k, h in ((0, 1e-4), (1, 1e3)):
         e = np.zeros(2)
@@ -244,9 +245,9 @@ def test_natural_frequencies_are_those_of_modes_and_differentiable(linear, thesi
     assert J[0, 0] < 0 and J[2, 1] > 0  # a heavier load lowers the drive mode; a stiffer bearing raises its mode
 
 
-def test_modal_config_meets_the_thesis_modes():
-    """`calibration/configs/thesis_gearbox_modal.toml` (the fit of calibration/thesis_modes.py,
-    rounded) meets the thesis's modal facts: the first flexible mode at 84.6 Hz +- 2 % and
+def test_embedded_gearbox_meets_the_thesis_modes():
+    """The embedded thesis gearbox (its low-frequency values are the fit of
+    calibration/thesis_modes.py, rounded) meets the thesis's modal facts: the first flexible mode at 84.6 Hz +- 2 % and
     modes 8-10 within +- 10 % of 2 f_m1 = 2871 Hz, modes 7 and 11 outside that band, every
     fitted value inside the script's physical ranges and none at a bound."""
     import importlib.util
@@ -255,7 +256,7 @@ def test_modal_config_meets_the_thesis_modes():
     spec = importlib.util.spec_from_file_location("thesis_modes", root / "thesis_modes.py")
     tm = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tm)
-    gb, op = gj.load_gearbox(tm.MODAL_FILE)
+    gb, op = gj.load_gearbox()
     f = np.asarray(gj.natural_frequencies(gb, op))[1:]  # thesis numbering: the controller's pole not counted
     assert f[0] == pytest.approx(84.6, rel=0.02)
     for m in (8, 9, 10):
@@ -265,13 +266,13 @@ def test_modal_config_meets_the_thesis_modes():
     x = tm.present(gb)
     for (name, (lo, hi)), v in zip(tm.PARAMS, x):
         assert lo * 1.01 < v < hi / 1.01, name
-    # the gears, motor, oil, friction, sensor and operating point are the embedded gearbox's
-    # (the shaft and bearing damping follow the stiffnesses through their damping ratios)
-    base, op0 = gj.load_gearbox()
-    for part in (lambda g: g.stages, lambda g: g.motor, lambda g: g.oil, lambda g: g.friction, lambda g: g.sensor):
-        for a, b in zip(jax.tree.leaves(part(base)), jax.tree.leaves(part(gb))):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert op == op0
+    # the fit's first guesses are far from the result: the first mode moved from 15.4 Hz
+    f0 = np.asarray(gj.natural_frequencies(tm.with_values(gb, jnp.asarray(tm.ASSUMED)), op))[1:]
+    assert 10 < f0[0] < 20
+    # the couplings' damping follows their fitted stiffness through zeta = 0.1 (c = 2 zeta sqrt(k I))
+    inertias = (float(gb.motor.inertia), float(gb.load_inertia))
+    for shaft, inertia in zip((gb.shafts[0], gb.shafts[2]), inertias):
+        assert float(shaft.damping) == pytest.approx(0.2 * np.sqrt(float(shaft.stiffness) * inertia), rel=0.01)
 
 
 def test_frf_static_limit_and_errors(linear):
@@ -355,9 +356,9 @@ def test_wear_trends(thesis, wear_lines):
     s = s[..., 0, :]
     k = [np.asarray([float(stiffness_harmonic(gb.stages[0], i, r)) for r in ratios]) for i in (2, 3)]
     assert np.all(np.diff(k[0]) < 0) and np.all(np.diff(k[1]) > 0)  # the analytic excitation
-    assert np.all(np.diff(h[:, 0, 2]) > 0), h[:, 0, 2]  # 3x f_m1 rises monotonically (0.19 -> 2.8 m/s^2)
+    assert np.all(np.diff(h[:, 0, 2]) > 0), h[:, 0, 2]  # 3x f_m1 rises monotonically (0.17 -> 3.6 m/s^2)
     assert np.all(np.diff(h[:, 0, 1]) < 0), h[:, 0, 1]  # 2x f_m1 falls monotonically, as its excitation
-    assert np.max(np.abs(h[:, 1] / h[0, 1] - 1)) < 0.01  # stage 2 (unworn) is unchanged: measured 0.54 %
+    assert np.max(np.abs(h[:, 1] / h[0, 1] - 1)) < 0.01  # stage 2 (unworn) is unchanged: measured 0.77 %
     assert np.all(s[:, 0] < 1e-3 * h[:, 0, :1, None])  # no sidebands from uniform wear
 
 
@@ -371,10 +372,10 @@ def test_breakage_trends(thesis, mode):
     gb, op = thesis
     h, s = _sweep_lines(with_breakage(gb, ToothBreakage(0.0, mode), 1), op, "breakage_severity_1", [0.0, 0.2, 0.4])
     s = s[..., 0, :]
-    # every stage-1 sideband, 1x-3x, lower and upper; measured 150x to 11000x over all modes and friction models
+    # every stage-1 sideband, 1x-3x, lower and upper; measured 100x to 9700x over all modes and friction models
     assert np.all(s[1:, 0] > 10 * s[0, 0]), s[:, 0] / s[0, 0]
-    assert np.max(np.abs(h[1:, 0] / h[0, 0] - 1)) < 0.15  # measured at most 8.6 % (EHL, triangular)
-    # stage 2 barely sees a stage-1 fault: measured <= 1.6 %, most of it the fault's shaft-order
+    assert np.max(np.abs(h[1:, 0] / h[0, 0] - 1)) < 0.15  # measured at most 11.1 % (EHL, triangular, 3x)
+    # stage 2 barely sees a stage-1 fault: measured <= 2.6 %, most of it the fault's shaft-order
     # comb line 16 f_r1 = 396.0 Hz, 1.05 Hz from f_m2 = 397.05 Hz, inside the 1 s window's main lobe
     assert np.max(np.abs(h[1:, 1] / h[0, 1] - 1)) < 0.05
 

@@ -19,10 +19,10 @@ leakage envelope of that measured harmonic at the model's analysis window
 (`spectrum.hann_sidelobe(k f_r * duration)`): the model's line estimator cannot resolve a
 weaker sideband. This matters: the +-f_r sidebands of a healthy or uniformly worn
 gearbox with exact gears (no manufacturing errors) are exactly such leakage (measured at 1485 rpm and the default 0.1 s
-window: 0.97-1.06 times the envelope for stage 1 and 0.14-0.20 times it for stage 2;
+window: 0.96-1.05 times the envelope for stage 1 and 0.16-0.25 times it for stage 2;
 at 1200 rpm the stage-1 sidebands sit near a Hann null at 2.0 bins), and fitting
-them as values puts the optimiser into a wrong minimum (loss 2114 instead of 2.3 in the
-synthetic case, tests/test_calibrate.py).
+them as values puts the optimiser into a wrong minimum (loss 1954 against 10.8 at the truth
+in the synthetic case of tests/test_calibrate.py).
 
 The result carries the fitted values, standard errors and correlations from the
 Gauss-Newton approximation of the Hessian, `(J^T J)^-1`, the per-target residuals in dB,
@@ -349,14 +349,17 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
     `hold_first` (default: the mesh damping ratios): when these are fitted together with others, each
     start first fits the others with these held at their start values, then all of them
     from there. Why damping: the mesh damping shows in the line amplitudes only through a
-    resonance (away from one, below 0.13 dB per e-fold of the damping ratio at 1200-1560
+    resonance (away from one, below 0.10 dB per e-fold of the damping ratio at 1200-1560
     rpm for the thesis gearbox, measured with `jax.jacfwd`), and a line on a resonance makes
     the loss multimodal in damping and stiffness together. Measured on the synthetic case
-    of tests/test_calibrate.py (1485 and 3590 rpm, 3x f_m1 on the 10.4 kHz stage-1 mesh
-    mode): all four parameters at once from the default start stop at loss 536 (damping
-    0.015, the wear stuck at 1.1 %; four starts: 529-545); held first, the fit reaches loss
-    1.80 (the truth gives 2.03) with every parameter within 1.1 % of the truth. Pass
-    `hold_first=()` for a single stage."""
+    of tests/test_calibrate.py (1485 and 3590 rpm, 3x f_m1, 10.4 kHz, near the 10.5 kHz
+    stage-1 mesh mode): held first, the fit reaches loss 0.673 (the truth gives 1.886) in 10
+    iterations; all four at once reach the same minimum in 6. With the gearbox file's
+    first-guess low-frequency values (a 15.4 Hz first mode instead of 84.7 Hz) all four at
+    once stopped at loss 536 (damping 0.015, the wear stuck at 1.1 %; four starts: 529-545)
+    where the held fit reached the truth: whether the joint fit is trapped depends on the
+    gearbox, and holding damping first costs a few iterations. Pass `hold_first=()` for a
+    single stage."""
     if method not in ("lm", "adam", "lbfgs"):
         raise ValueError(f"method = {method!r} is not known: 'lm', 'adam' or 'lbfgs'")
     if not (isinstance(starts, int) and starts >= 1):

@@ -115,6 +115,6 @@ fig.tight_layout()
 # %% [markdown]
 # The fundamental follows the overlap ratio: the stiffness harmonic goes as
 # `|sinc(h eps_b)|` (notebook 01), and the thesis's eps_b = 2.89 sits near 3, where the
-# helical overlap almost cancels the first harmonic. A 20 mm face (eps_b 2.31) has 3.6
+# helical overlap almost cancels the first harmonic. A 20 mm face (eps_b 2.31) has 3.9
 # times the 1x amplitude of the 25 mm thesis face, and the wear trends of 2x and 3x change
 # sign between the variants, so no one wear trend holds for every helical gearbox.

@@ -40,7 +40,7 @@ def table(speeds):
 # %% [markdown]
 # ## Design check: can these targets determine the damping?
 #
-# At 1485 and 1200 rpm the 1x-3x lines sit below the stage-1 mesh mode (10.4 kHz, `gj.modes`)
+# At 1485 and 1200 rpm the 1x-3x lines sit below the stage-1 mesh mode (10.5 kHz, `gj.modes`)
 # and hardly depend on the damping. At 3590 rpm, 3x f_m1 falls on that mode.
 
 # %%
