@@ -269,8 +269,8 @@ def test_runout_recovered_from_sidebands(thesis):
     sidebands of both stages at two speeds, noise-free. The pitch pattern is what makes the
     phase visible: alone, a runout's sideband amplitudes do not depend on its phase (the
     phase only turns the sidebands, test_errors). From half the amplitude and phase 0 the
-    fit returns the truth (measured: 5.0000 um, 40.000 deg, loss 2e-16, 7 iterations, 72 s);
-    at 3 % noise the standard errors would be 0.54 um and 12 deg."""
+    fit returns the truth (measured: 5.0000 um, 40.000 deg, loss 1e-16, 10 iterations, 98 s);
+    at 3 % noise the standard errors would be 0.89 um and 10 deg."""
     from gearjax.model.errors import GearErrors, draw_gear_errors, with_gear_errors
 
     gb, _ = thesis

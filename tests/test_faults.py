@@ -339,7 +339,7 @@ def wear_lines(thesis):
     gb, op = thesis
     ratios = [0.0, 0.02, 0.04, 0.06, 0.08, 0.10]
     # 1 s analysed: with 0.5 s the small stage-2 3x line (1191 Hz, at the stage-1 sensor) reads
-    # up to 2.4 % off depending on the window, which would hide the comparison below
+    # a few per cent apart depending on the window, which would hide the comparison below
     return ratios, _sweep_lines(gb, op, "wear_ratio_1", ratios)
 
 
@@ -368,7 +368,7 @@ def test_breakage_trends(thesis, mode):
     """Thesis 5.11.4-5.11.5: tooth breakage raises the sidebands strongly (reproduced) and
     changes the harmonics: the fault acts on one tooth in z = 58, so the harmonics change
     by a few per cent only (thesis: 1x slightly down, 2x and 3x up). 1 s records: with
-    0.5 s the Hann leakage of the harmonics (6e-4 m/s^2) hides the healthy sidebands."""
+    0.5 s the Hann leakage of the harmonics hides the healthy sidebands."""
     gb, op = thesis
     h, s = _sweep_lines(with_breakage(gb, ToothBreakage(0.0, mode), 1), op, "breakage_severity_1", [0.0, 0.2, 0.4])
     s = s[..., 0, :]

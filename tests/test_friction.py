@@ -335,9 +335,9 @@ def _stage_loads(gb, op, fr, t, q, v):
 def test_friction_integral_per_stage_converges_to_the_gauss_rule(thesis, trajectory_states, wear):
     """The friction force and pinion torque of both stages with the integrand evaluated once
     per stage (`n_nodes`), against 32 Gauss points per contact segment, as a share of the
-    largest value of the stage over the states: 12 nodes within 0.5 % (measured 0.27 %, the
-    stage-2 force), 32 nodes within 0.05 % (measured 0.038 %); 4 Gauss points per segment
-    miss 0.5 % (measured 3.0 %): benchmarks/friction_accuracy.py has the whole ladder."""
+    largest value of the stage over the states: 12 nodes within 0.5 %, 32 nodes within
+    0.05 %; 4 Gauss points per segment miss 0.5 % (benchmarks/friction_accuracy.py, which
+    has the whole ladder, measures 0.27 %, 0.048 % and 3.0 %, each the stage-2 force)."""
     gb, op = thesis
     gb = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, wear)
     t, q, v = trajectory_states

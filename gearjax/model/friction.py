@@ -335,8 +335,8 @@ class AbstractFrictionModel(eqx.Module):
     `n_gauss` (static) Gauss points integrate the friction along each contact segment
     (approach and recess flank of each pair). Default 4: the EHL coefficient peaks
     sharply near the pitch point and near the base circle of the 13-tooth pinion, so
-    against 32 points the 1x-3x harmonics of both stages (thesis gearbox) are 13 % off with
-    2 points, 0.91 % with 4, 0.18 % with 6 and 0.25 % with 8 (benchmarks/README.md, "The
+    against 32 points the 1x-3x harmonics of both stages (thesis gearbox) are 18 % off with
+    2 points, 2.5 % with 4, 0.56 % with 6 and 0.23 % with 8 (benchmarks/README.md, "The
     friction integral per stage", which also has the cost per step).
 
     `n_nodes` (static, default 0: off) integrates per stage instead: the friction integrand
@@ -345,10 +345,10 @@ class AbstractFrictionModel(eqx.Module):
     nodes of each flank (approach and recess, split at the pitch point), and each
     segment takes its share from the antiderivative of the interpolating series at its
     ends (`stage_series`, `segment_shares`). Against 32 Gauss points per segment, 12 nodes
-    put the 1x-3x harmonics within 0.062 % and the instantaneous friction force within
-    0.27 % of its largest value (stage 2; 4 Gauss points: 0.91 % and 3.0 %), at 1.25-1.30x
+    put the 1x-3x harmonics within 0.10 % and the instantaneous friction force within
+    0.27 % of its largest value (stage 2; 4 Gauss points: 2.5 % and 3.0 %), at 1.25-1.30x
     the cost per RK4 step of 4 Gauss points on XLA:CPU for one trajectory and 2.7x in a
-    vmap batch; 8 nodes: 0.13 % and 0.42 % at 0.96-1.05x and 1.9x.
+    vmap batch; 8 nodes: 0.17 % and 0.42 % at 0.96-1.05x and 1.9x.
     Gearboxes with manufacturing errors give each pair its own load per length and use
     the Gauss rule whatever `n_nodes` says."""
 
