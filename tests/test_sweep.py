@@ -278,7 +278,7 @@ def test_oil_grade_is_swept_as_a_category(thesis, tmp_path):
     pts = sweep(gb, op, points=[{"oil_grade": "VG1000EP"}], settings=S, progress=False)
     assert list(pts.oil_grade.values) == ["VG1000EP"] and float(pts.oil_viscosity_100c_cst[0]) == 71.0
     np.testing.assert_allclose(pts.harmonic_amplitude.isel(point=0).values, lines["VG1000EP"], rtol=1e-9)
-    with pytest.raises(SweepError, match="oil_grade = 'SAE30' is not known; known: VG100EP"):
+    with pytest.raises(SweepError, match="oil_grade: oil grade 'SAE30' is not known; known grades: VG100EP"):
         sweep(gb, op, grid={"oil_grade": ["SAE30"]}, settings=S, progress=False)
     with pytest.raises(SweepError, match="oil_grade sets oil_viscosity_40c_cst: sweep either"):
         sweep(gb, op, grid={"oil_grade": ["VG100EP"], "oil_viscosity_40c_cst": [90.0]}, settings=S, progress=False)

@@ -39,14 +39,20 @@ OIL_GRADES = {
 }
 
 
-def oil_grade(name: str) -> "Oil":
-    """The `Oil` of a named grade of `OIL_GRADES` (thesis Table 4-5: ISO VG 100, 320, 650,
-    1000 EP). **Raises** `ValueError` for another name, listing them."""
+def oil_grade_key(name: str) -> str:
+    """The key of `OIL_GRADES` that `name` denotes (case, spaces and hyphens ignored: "vg
+    320-ep" is "VG320EP"). **Raises** `ValueError` for another name, listing them."""
     key = str(name).replace(" ", "").replace("-", "").upper()
     if key not in OIL_GRADES:
         raise ValueError(f"oil grade {name!r} is not known; known grades: {', '.join(OIL_GRADES)} (or give "
                          "viscosity_40c_cst, viscosity_100c_cst and density_15c_kg_per_l)")
-    nu40, nu100, sg = OIL_GRADES[key]
+    return key
+
+
+def oil_grade(name: str) -> "Oil":
+    """The `Oil` of a named grade of `OIL_GRADES` (thesis Table 4-5: ISO VG 100, 320, 650,
+    1000 EP). **Raises** `ValueError` for another name, listing them."""
+    nu40, nu100, sg = OIL_GRADES[oil_grade_key(name)]
     return Oil(nu40=nu40 * 1e-6, nu100=nu100 * 1e-6, density15=sg * 1e3)
 
 

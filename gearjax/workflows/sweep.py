@@ -65,7 +65,7 @@ import numpy as np
 from .. import parameters
 from .._progress import progress_bar
 from ..model.faults import gearbox_sideband_shafts
-from ..model.friction import OIL_GRADES
+from ..model.friction import OIL_GRADES, oil_grade_key
 from ..model.simulate import Settings, Status, simulate
 from ..signal.spectrum import mesh_lines, rms
 
@@ -102,32 +102,31 @@ def _parameter(name) -> parameters.Parameter:
 
 
 # A category: a sweep name whose values are labels, each standing for values of traced
-# parameters (their registry names and, per label, their values in the registry's units).
+# parameters: their registry names, the table {label: values in the registry's units} and
+# the function that turns a user's label into a key of the table (ValueError if none).
 CATEGORIES = {
     "oil_grade": (("oil_viscosity_40c_cst", "oil_viscosity_100c_cst", "oil_density_15c_kg_per_l"),
-                  {k: v for k, v in OIL_GRADES.items()}),
+                  OIL_GRADES, oil_grade_key),
 }
 
 
 def _category(name, labels):
-    """`(labels, values (n, k))` of category `name` for the given labels (normalised: case,
-    spaces and hyphens as `oil_grade` reads them). **Raises** `SweepError` for an unknown label."""
-    cols, table = CATEGORIES[name]
+    """`(labels, values (n, k))` of category `name` for the given labels, each normalised by
+    the category's key function. **Raises** `SweepError` for an unknown label."""
+    _, table, key = CATEGORIES[name]
     labels = [labels] if isinstance(labels, str) else list(labels)
     if not labels:
         raise SweepError(f"{name}: needs at least one value")
-    out = []
-    for lab in labels:
-        key = str(lab).replace(" ", "").replace("-", "").upper()
-        if key not in table:
-            raise SweepError(f"{name} = {lab!r} is not known; known: {', '.join(table)}")
-        out.append(key)
+    try:
+        out = [key(lab) for lab in labels]
+    except ValueError as e:
+        raise SweepError(f"{name}: {e}") from None
     return out, np.array([table[k] for k in out], dtype=float)
 
 
 def _check_names(names):
     """A category and one of the parameters it sets cannot be swept together."""
-    for c, (cols, _) in CATEGORIES.items():
+    for c, (cols, *_) in CATEGORIES.items():
         both = [n for n in cols if c in names and n in names]
         if both:
             raise SweepError(f"{c} sets {', '.join(both)}: sweep either the category or those parameters, not both")
