@@ -193,3 +193,45 @@ for ax, name in zip(axes, ("specific film thickness lambda", "boundary share f_b
     ax.grid(alpha=0.3)
 axes[2].legend(fontsize=7)
 fig.tight_layout()
+
+# %% [markdown]
+# ## The thesis's lubricant trends on the model (Chapter 7)
+#
+# `calibration/thesis_chapter7.py` runs the four grades at the thesis's test conditions (50 /
+# 75 / 100 % speed, 30 / 70 / 100 % load; 0 % load has no excitation on exact gears), water
+# 0-120 kppm and starvation s = 0, 1, 3 with `MixedEHL`, at both roughnesses (0.2 s per
+# point, five minutes in all). This section reads its stored results rather than running it
+# again: the RMS of each grade at each loaded condition, and the table of the thesis's trends.
+# The thesis's three oil levels (2.6, 2.0 and 1.5 litres) are not mapped onto a starvation
+# factor: neither the thesis nor the model gives a relation between the oil volume and the
+# inlet supply, so s = 1 and 3 stand for "less" and "much less" oil.
+
+# %%
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+CH7 = Path("..").resolve() / "calibration" / "results"
+ch7 = json.loads((CH7 / "thesis_chapter7.json").read_text())["rows"]
+conds = sorted({(r["speed"], r["load"]) for r in ch7 if r["kind"] == "grade" and r["load"] > 0})
+fig, axes = plt.subplots(1, 2, figsize=(13, 3.6), sharey=True)
+for ax, S in zip(axes, (0.07, 0.4)):
+    for k, grade in enumerate(OIL_GRADES):
+        rms = [next(r["rms"] for r in ch7 if r["kind"] == "grade" and r["grade"] == grade
+                    and (r["speed"], r["load"]) == c and r["roughness_um"] == S) for c in conds]
+        ax.bar(np.arange(len(conds)) + (k - 1.5) * 0.2, rms, width=0.2, color=f"C{k}", label=grade)
+    ax.set_xticks(np.arange(len(conds)), [f"{100 * s:.0f} %\n{100 * ld:.0f} %" for s, ld in conds], fontsize=8)
+    ax.set_xlabel("speed / load")
+    ax.set_title(f"RMS of the sensor signal, roughness {S:g} um")
+    ax.grid(alpha=0.3, axis="y")
+axes[0].set_ylabel("RMS (m/s^2)")
+axes[0].legend(fontsize=8)
+fig.tight_layout()
+page = (CH7 / "thesis_chapter7.md").read_text().split("\n")
+for i, line in enumerate(page):
+    if line.startswith("## Trends"):
+        print(line[3:])
+        for row in page[i + 2:]:
+            if not row.startswith("|"):
+                break
+            print(row)
+        print()
