@@ -17,7 +17,7 @@ from gearjax.cli import _load, main
 from gearjax.files.gearbox_file import GearboxFileError, gearbox_from_dict, read_gearbox_file, set_values
 from gearjax.files.targets import targets_from_rows
 from gearjax.workflows.calibrate import Problem
-from gearjax.workflows.sweep import SweepError, plan
+from gearjax.workflows.sweep import CATEGORIES, SweepError, plan
 
 BASE = read_gearbox_file()
 GB, OP = gj.load_gearbox()
@@ -107,7 +107,8 @@ def test_round_trip_through_the_file_and_the_cli(name):
 @pytest.mark.parametrize("name", [n for n in P.REGISTRY if not P.get(n).traced and P.get(n).key is not None])
 def test_file_only_entries_are_accepted_by_the_file_and_the_cli(name):
     """Values fixed when the gearbox is built (tooth numbers, geometry, strings, arrays):
-    the file takes them and `--set` writes them in, and sweeps and fits refuse them."""
+    the file takes them and `--set` writes them in, and sweeps and fits refuse them (a sweep
+    category, `oil_grade`, takes its names instead)."""
     p = P.get(name)
     table = BASE if p.section == "" else (BASE["stage"][p.stage - 1] if p.section == "stage" else BASE[p.section])
     v = table.get(p.key, p.default)
@@ -124,8 +125,12 @@ def test_file_only_entries_are_accepted_by_the_file_and_the_cli(name):
         g0, g1 = GB.stages[p.stage - 1].geometry(), gb.stages[p.stage - 1].geometry()
         assert float(g1.L_CD) == pytest.approx(float(g0.L_CD), rel=1e-12)
         assert gb.stages[p.stage - 1].n_pairs == GB.stages[p.stage - 1].n_pairs
-    with pytest.raises(SweepError, match="cannot be swept"):
-        plan(grid={name: [1.0]})
+    if name in CATEGORIES:  # a sweep category takes its names (tests/test_sweep.py), never a number
+        with pytest.raises(SweepError, match=f"{name}: .* 1.0 is not known"):
+            plan(grid={name: [1.0]})
+    else:
+        with pytest.raises(SweepError, match="cannot be swept"):
+            plan(grid={name: [1.0]})
     with pytest.raises(ValueError, match="cannot be fitted"):
         Problem(GB, _targets(), name)
 
