@@ -1,12 +1,14 @@
 """Start-up of the command line: wall time of `gearjax simulate` in fresh processes, first
-and second run against one empty compilation-cache folder, and the same two runs with the
-cache off (`--no-compile-cache`), interleaved.
+and second run against one empty compilation-cache folder, a third at another speed and
+load against the same folder, and two runs with the cache off (`--no-compile-cache`),
+interleaved.
 
     python benchmarks/cli_startup.py [--rounds 2] [--duration 1.0] [--settle 0.3] [--quick] [--json OUT]
 
 Each run is a new interpreter (`python -m gearjax.cli simulate ...`, progress bar on, as a
-user runs it); a round makes a new cache folder, so its first run compiles and its second
-finds the programs. Reported: best and worst of the rounds, and the second run over the
+user runs it); a round makes a new cache folder, so its first run traces and compiles and its second
+finds the programs (traced and compiled); the third, at 1000 rpm and 200 N m, reuses them,
+as every float of the gearbox and the operating point is an array. Reported: best and worst of the rounds, and the second run over the
 first.
 """
 
@@ -42,7 +44,9 @@ def main(argv=None):
     if a.quick:
         a.rounds, a.duration, a.settle = 1, 0.01, 0.0
     sim = ["simulate", "--duration", str(a.duration), "--settle", str(a.settle)]
-    rows = {"cached first": [], "cached second": [], "no cache first": [], "no cache second": []}
+    other = ["--speed-rpm", "1000", "--load-nm", "200"]
+    rows = {"cached first": [], "cached second": [], "cached, other point": [], "no cache first": [],
+            "no cache second": []}
     base = {k: v for k, v in os.environ.items() if k not in ("EQX_ON_ERROR", "GEARJAX_COMPILE_CACHE")}
     for _ in range(a.rounds):
         with tempfile.TemporaryDirectory() as d:
@@ -50,13 +54,15 @@ def main(argv=None):
             rows["cached first"].append(run(sim, env))
             rows["cached second"].append(run(sim, env))
             if not a.quick:
+                rows["cached, other point"].append(run([*sim, *other], env))
+            if not a.quick:
                 rows["no cache first"].append(run(["--no-compile-cache", *sim], env))
                 rows["no cache second"].append(run(["--no-compile-cache", *sim], env))
     rows = {k: v for k, v in rows.items() if v}
     ratio = [s / f for f, s in zip(rows["cached first"], rows["cached second"])]
     print(f"gearjax simulate, {a.settle:g} s + {a.duration:g} s, {a.rounds} round(s), wall s (best / worst):")
     for k, v in rows.items():
-        print(f"  {k:16s} {min(v):6.2f} / {max(v):6.2f}")
+        print(f"  {k:20s} {min(v):6.2f} / {max(v):6.2f}")
     print(f"  second / first with the cache: {min(ratio):.2f}-{max(ratio):.2f}")
     if a.json:
         with open(a.json, "w") as f:

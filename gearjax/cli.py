@@ -94,6 +94,8 @@ def cmd_simulate(args):
     import math
 
     import equinox as eqx
+    import jax
+    import jax.numpy as jnp
 
     from .model.dynamics import friction_model
     from .model.faults import gearbox_sideband_shafts
@@ -108,6 +110,10 @@ def cmd_simulate(args):
                 print(f"gearjax: constant friction mu = {float(gb.friction.mu):.4f} (mean of EHL)", file=sys.stderr)
     except ValueError as e:
         _fail(e)
+    # every float of the gearbox and the operating point as an array: a Python float is a
+    # static value of the compiled programs, so each speed, load or stiffness would trace
+    # and compile them again; as arrays, one program serves every value of the same shapes
+    gb, op = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float) if isinstance(x, float) else x, (gb, op))
     t0 = time.time()
     print(f"gearjax: simulating {args.settle + args.duration:g} s (settle {args.settle:g} s) at dt = {args.dt:g} s ...",
           file=sys.stderr)

@@ -83,8 +83,9 @@ def test_use_compilation_cache_folder_and_switches(tmp_path, monkeypatch):
 def test_cli_stores_its_programs_in_the_compilation_cache(tmp_path):
     """`gearjax simulate` (with its progress bar) in a fresh process leaves its compiled
     programs in the cache folder, the run's main program among them (diffrax's host
-    callbacks would keep it out, `gearjax.cli.run`); a second process finds them and prints
-    the same numbers; --no-compile-cache stores nothing."""
+    callbacks would keep it out, `gearjax.cli.run`), and its traced programs in the
+    program cache; a second process reads them, writes nothing new and prints the same
+    numbers, as does a run with --no-compile-cache, which stores nothing."""
     cache = tmp_path / "cache"
     env = {**os.environ, "GEARJAX_COMPILE_CACHE": str(cache)}
     env.pop("EQX_ON_ERROR", None)
@@ -94,12 +95,77 @@ def test_cli_stores_its_programs_in_the_compilation_cache(tmp_path):
     names = os.listdir(cache)
     assert any(n.startswith("jit__advance-") for n in names), names
     assert any(n.startswith("jit__setup-") for n in names) and any(n.startswith("jit__finish-") for n in names)
+    programs = sorted((cache / "gearjax-programs").glob("*.bin"))
+    # _setup, _advance, _finish, and the mesh lines twice: with the noise floor (a 0.02 s
+    # record is too short for one, `mesh_report` says so) and without
+    assert len(programs) == 5, programs
+    stamps = {p.name: p.stat().st_mtime_ns for p in programs}
     second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert second.returncode == 0, second.stderr
     assert json.loads(second.stdout) == json.loads(first.stdout)
+    assert {p.name: p.stat().st_mtime_ns for p in (cache / "gearjax-programs").glob("*.bin")} == stamps
+    assert sorted(os.listdir(cache)) == sorted(names)  # nothing compiled afresh
     off = tmp_path / "off"
-    r = subprocess.run([sys.executable, "-m", "gearjax.cli", "--no-compile-cache", "simulate", "--duration", "0.02",
-                        "--settle", "0.0", "--no-progress"], env={**env, "GEARJAX_COMPILE_CACHE": str(off)},
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-m", "gearjax.cli", "--no-compile-cache", *cmd[3:]],
+                       env={**env, "GEARJAX_COMPILE_CACHE": str(off)}, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == json.loads(first.stdout)
     assert not off.exists()
+
+
+def test_program_cache_reads_back_without_tracing_and_falls_back(tmp_path, monkeypatch):
+    """`gearjax._programs.cached`: with the compilation cache on, the first call keeps the
+    traced program on disk and a later process (nothing loaded) runs it without tracing,
+    with the same numbers and the static values of the result; another static value is
+    another program; a value without a stable description, a program holding equinox's
+    checks while they raise, and the cache off all run the function itself; a damaged file
+    warns, is traced afresh and replaced."""
+    import equinox as eqx
+    import jax
+
+    from gearjax import _programs as P
+
+    traces = []
+
+    @eqx.filter_jit
+    def f(x, scale, *, power):
+        traces.append(power)
+        return {"y": jnp.sin(x) ** power * scale, "power": power}
+
+    g = P.cached(f)
+    monkeypatch.setattr(P, "_loaded", {})
+    monkeypatch.setattr(P, "_refused", set())
+    folder = tmp_path / "gearjax-programs"
+    before = jax.config.jax_compilation_cache_dir
+    x = jnp.linspace(0.0, 1.0, 7)
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+        out = g(x, 2.0, power=3)
+        assert out["power"] == 3 and jnp.array_equal(out["y"], jnp.sin(x) ** 3 * 2.0)
+        assert len(list(folder.glob("*.bin"))) == 1
+        P._loaded.clear()  # as a new process
+        n = len(traces)
+        again = g(x + 1.0, 2.0, power=3)
+        assert len(traces) == n, "the stored program was traced again"
+        assert again["power"] == 3 and jnp.array_equal(again["y"], jnp.sin(x + 1.0) ** 3 * 2.0)
+        assert jnp.array_equal(g(x, 3.0, power=3)["y"], jnp.sin(x) ** 3 * 3.0)
+        assert len(list(folder.glob("*.bin"))) == 2
+        h = P.cached(eqx.filter_jit(lambda v, fn: fn(v)))
+        assert jnp.array_equal(h(x, lambda v: v + 1.0), x + 1.0)
+        assert P.cached(f, holds_checks=True)(x, 5.0, power=2)["power"] == 2  # checks raise in this process
+        assert len(list(folder.glob("*.bin"))) == 2
+        for p in folder.glob("*.bin"):
+            p.write_bytes(b"not a program")
+        P._loaded.clear()
+        with pytest.warns(UserWarning, match=r"program cache file .*\.bin could not be read"):
+            damaged = g(x, 2.0, power=3)
+        assert jnp.array_equal(damaged["y"], out["y"])
+        P._loaded.clear()
+        n = len(traces)
+        g(x, 2.0, power=3)  # the replaced file reads back
+        assert len(traces) == n
+        jax.config.update("jax_compilation_cache_dir", None)
+        assert jnp.array_equal(g(x, 4.0, power=1)["y"], jnp.sin(x) * 4.0)
+        assert len(list(folder.glob("*.bin"))) == 2
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)

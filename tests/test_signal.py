@@ -99,6 +99,24 @@ def test_line_frequency_check_under_jit():
         jax.block_until_ready(f(jnp.array(200.0)))
 
 
+def test_mesh_lines_of_a_concrete_signal_match_the_traced_path():
+    """A concrete signal runs `mesh_line_amplitudes` as one compiled program and checks its
+    results afterwards; under `jit` (here with the signal traced) the same arithmetic runs
+    op by op with traced checks: the same lines, floors and frequencies, and the concrete
+    path raises the noise floor's error by name."""
+    rng = np.random.default_rng(3)
+    t = np.arange(20_000) / FS
+    x = tones(t, [1.0, 0.4, 0.2], [731.0, 1462.0, 2193.0], [0.3, 1.0, -0.7]) + 0.05 * rng.normal(size=t.size)
+    args = (FS, [731.0, 210.0], [24.0, 12.5])
+    eager = gj.mesh_line_amplitudes(x, *args, harmonics=(1, 2, 3), sidebands=(1, 2), nperseg=8192)
+    traced = jax.jit(lambda v: gj.mesh_line_amplitudes(v, *args, harmonics=(1, 2, 3), sidebands=(1, 2),
+                                                       nperseg=8192))(jnp.asarray(x))
+    for a, b in zip(eager, traced):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="band = 6.25 Hz holds fewer than 2 spectral bins"):
+        gj.mesh_line_amplitudes(x[:4000], *args)
+
+
 def test_time_domain_features():
     t = np.arange(100_000) / FS
     s = 3.0 * np.sin(2 * np.pi * 50 * t) + 1.0  # the mean is removed (Eq 3.1)

@@ -6,8 +6,10 @@ respect to every float parameter of the stage; tooth numbers are static integers
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -71,8 +73,14 @@ def stage_geometry(stage) -> StageGeometry:
     (corrects thesis Eq 5.29, which is only right without profile shift),
     `eps_a = L_CD/p_bt`, `eps_b = b sin(beta)/(pi m_n)`.
     """
-    zp, zg = stage.z_p, stage.z_g
-    mn, an, beta, b = stage.m_n, stage.alpha_n, stage.beta, stage.b
+    # one compiled program (a gearbox being built runs it eagerly, where its ~40 operations
+    # would each be compiled on their own)
+    return _stage_geometry(stage.z_p, stage.z_g, stage.m_n, stage.alpha_n, stage.beta, stage.b, stage.x_p, stage.x_g,
+                           stage.h_a, stage.r_a_p, stage.r_a_g, stage.tool_addendum)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _stage_geometry(zp, zg, mn, an, beta, b, x_p, x_g, h_a, r_a_p, r_a_g, tool_addendum) -> StageGeometry:
     alpha_t = jnp.arctan(jnp.tan(an) / jnp.cos(beta))
     r_p = zp * mn / (2.0 * jnp.cos(beta))
     r_g = zg * mn / (2.0 * jnp.cos(beta))
@@ -80,13 +88,13 @@ def stage_geometry(stage) -> StageGeometry:
     r_bg = r_g * jnp.cos(alpha_t)
     beta_b = jnp.arcsin(jnp.sin(beta) * jnp.cos(an))
     p_bt = 2.0 * jnp.pi * r_bp / zp
-    inv_wt = involute(alpha_t) + 2.0 * (stage.x_p + stage.x_g) * jnp.tan(an) / (zp + zg)
+    inv_wt = involute(alpha_t) + 2.0 * (x_p + x_g) * jnp.tan(an) / (zp + zg)
     alpha_wt = inverse_involute(inv_wt, alpha_t)
     a_w = (r_bp + r_bg) / jnp.cos(alpha_wt)
-    r_ap = r_p + (stage.h_a + stage.x_p) * mn if stage.r_a_p is None else stage.r_a_p
-    r_ag = r_g + (stage.h_a + stage.x_g) * mn if stage.r_a_g is None else stage.r_a_g
-    r_fp = r_p - (stage.tool_addendum - stage.x_p) * mn
-    r_fg = r_g - (stage.tool_addendum - stage.x_g) * mn
+    r_ap = r_p + (h_a + x_p) * mn if r_a_p is None else r_a_p
+    r_ag = r_g + (h_a + x_g) * mn if r_a_g is None else r_a_g
+    r_fp = r_p - (tool_addendum - x_p) * mn
+    r_fg = r_g - (tool_addendum - x_g) * mn
     sp = jnp.sqrt(jnp.maximum(r_ap**2 - r_bp**2, 0.0))
     sg = jnp.sqrt(jnp.maximum(r_ag**2 - r_bg**2, 0.0))
     L_AB = (r_bp + r_bg) * jnp.tan(alpha_wt)
@@ -142,14 +150,20 @@ def form_roll(stage, geom: StageGeometry):
       where the rounding is an ellipse.
 
     Contact below it (on the fillet) is tip-to-fillet (trochoid) interference."""
+    # one compiled program (a loaded gearbox runs it eagerly, where its ~60 operations would
+    # each be compiled on their own)
+    return _form_roll(stage.alpha_n, stage.beta, stage.m_n, stage.tool_addendum, stage.tool_tip_radius, stage.x_p,
+                      stage.x_g, geom.r_p, geom.r_bp, geom.r_g, geom.r_bg, geom.alpha_t)
+
+
+@jax.jit
+def _form_roll(an, beta, mn, tool_addendum, tool_tip_radius, x_p, x_g, r_p, r_bp, r_g, r_bg, at):
     out = []
-    an, beta, mn = stage.alpha_n, stage.beta, stage.m_n
-    ha0, rho = stage.tool_addendum * mn, stage.tool_tip_radius * mn
+    ha0, rho = tool_addendum * mn, tool_tip_radius * mn
     h_ff = ha0 - rho * (1 - jnp.sin(an))
     t = jnp.linspace(0.0, 1.0, N_ROUNDING) ** 4
     psi = an + (jnp.pi / 2 - an) * t  # the rounding's normal angle, flank to tip
-    for r, r_b, x in ((geom.r_p, geom.r_bp, stage.x_p), (geom.r_g, geom.r_bg, stage.x_g)):
-        at = geom.alpha_t
+    for r, r_b, x in ((r_p, r_bp, x_p), (r_g, r_bg, x_g)):
         rho_f = r * jnp.sin(at) - (h_ff - x * mn) / jnp.sin(at)
         # rack frame: rolling line y = r (pitch point (0, r)), datum y0 = r + x m_n; the tool
         # tooth centred on x = 0, its right flank and rounding

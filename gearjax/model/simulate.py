@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _validation as V
+from .._programs import cached
 from .._progress import solver_progress_meter
 from .dynamics import FORMS, N_DOF, N_STATE, build_model, initial_state, max_natural_frequency, static_equilibrium
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
@@ -293,7 +294,8 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         resp = _simulate_pieces(gearbox, op, y0_offset, n_out=n_out, fs=float(fs), settle=float(settle),
                                 dt=float(dt), init=init, form=form)
     else:
-        resp = _simulate(gearbox, op, y0_offset, n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
+        run = _simulate_cached if V.is_concrete(gearbox, op, y0_offset) else _simulate
+        resp = run(gearbox, op, y0_offset, n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
                          solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
                          progress=solver_progress_meter(progress), init=init, adjoint=adjoint, form=form)
     if throw:
@@ -442,7 +444,6 @@ PIECES = 50  # pieces of a run with a progress bar (2 % each)
 _setup_jit = eqx.filter_jit(_setup)
 
 
-@eqx.filter_jit
 def _advance(model, y, t0, t1, dt0, ts, *, form, max_steps):
     """RK4 steps from `t0` to `t1` (s, traced) from state `y`, ceil((t1 - t0)/dt0) of them
     of equal size after a first of `dt0` (diffrax's `ConstantStepSize`), saving at `ts` (fixed
@@ -456,7 +457,14 @@ def _advance(model, y, t0, t1, dt0, ts, *, form, max_steps):
     return sol.ys[:-1], sol.ys[-1], hit, (sol.result != diffrax.RESULTS.successful) & ~hit
 
 
+_advance_jit = eqx.filter_jit(_advance)
 _finish_jit = eqx.filter_jit(_finish)
+# the same, with their traced programs kept on disk beside the compilation cache
+# (`gearjax._programs`), so a later process neither traces nor lowers them
+_setup_cached = cached(_setup_jit, holds_checks=True)
+_advance_cached = cached(_advance_jit, holds_checks=True)
+_finish_cached = cached(_finish_jit, holds_checks=True)
+_simulate_cached = cached(_simulate, holds_checks=True)
 
 
 def _simulate_pieces(gearbox, op, y0_offset, *, n_out, fs, settle, dt, init, form, pieces=PIECES):
@@ -464,8 +472,7 @@ def _simulate_pieces(gearbox, op, y0_offset, *, n_out, fs, settle, dt, init, for
     the same steps at the same times, so the same numbers to rounding
     (tests/test_transforms.py)."""
     from .._progress import progress_bar
-
-    model, y0 = _setup_jit(gearbox, op, y0_offset, init)
+    model, y0 = _setup_cached(gearbox, op, y0_offset, init)
     ts = _saved_times(n_out, fs, settle)
     t1 = settle + n_out / fs
     # diffrax's fixed steps of the whole run: ceil(t1/dt) steps of t1/N (`ConstantStepSize`);
@@ -490,16 +497,16 @@ def _simulate_pieces(gearbox, op, y0_offset, *, n_out, fs, settle, dt, init, for
             # pad to one length with the piece's end time, so one program serves every piece;
             # the times as arrays: as Python floats filter_jit would make them static and recompile
             tk = np.concatenate([ts[g], np.full(width - len(g), t_ends[k + 1])])
-            ys_k, y, h, f = _advance(model, y, *(jnp.asarray(x) for x in (t_ends[k], t_ends[k + 1], dt0, tk)),
-                                     form=form, max_steps=steps_budget)
+            ys_k, y, h, f = _advance_cached(model, y, *(jnp.asarray(x) for x in (t_ends[k], t_ends[k + 1], dt0, tk)),
+                                            form=form, max_steps=steps_budget)
             out.append(ys_k[:len(g)])
             hit, failed = hit | bool(h), failed | bool(f)
             bar.update(n_k)
     finally:
         bar.close()
     ys = jnp.concatenate(out)
-    return _finish_jit(gearbox, op, model, ts, ys, jnp.asarray(hit), jnp.asarray(failed), dt=dt, fs=fs,
-                       solver="rk4", adaptive=False, form=form)
+    return _finish_cached(gearbox, op, model, ts, ys, jnp.asarray(hit), jnp.asarray(failed), dt=dt, fs=fs,
+                          solver="rk4", adaptive=False, form=form)
 
 
 def contact_summary(gearbox: Gearbox, op: OperatingPoint, response: Response, threshold: float = 0.999) -> dict:

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _validation as V
+from .._programs import cached
 
 
 def hann(n: int):
@@ -133,6 +134,23 @@ def noise_floor(x, fs, f, band, guard_bins: float = 3.0, nperseg=None, overlap: 
     floor can show. Not differentiated (a diagnostic). `band` (Hz) broadcasts with `f`.
     **Returns:** array of `f`'s shape (units of x).
     """
+    floor, n_in, df = _noise_floor(x, fs, f, band, guard_bins, nperseg, overlap)
+    if V.is_concrete(n_in):
+        if np.any(np.asarray(n_in) < 2):
+            raise ValueError(_floor_message(float(jnp.min(jnp.asarray(band, dtype=float))), float(df)))
+    else:
+        floor = V.check(n_in < 2, "noise_floor: fewer than 2 spectral bins beside a line; the resolution fs/nperseg "
+                        "is too coarse: use a longer record or a larger nperseg", floor)
+    return floor
+
+
+def _floor_message(band: float, df: float) -> str:
+    return (f"noise_floor: band = {band:.4g} Hz holds fewer than 2 spectral bins outside the line's main lobe at "
+            f"resolution fs/nperseg = {df:.4g} Hz: use a longer record or a larger nperseg")
+
+
+def _noise_floor(x, fs, f, band, guard_bins, nperseg, overlap):
+    """`noise_floor` unchecked: `(floor, bins in the band (f's shape), bin width)`."""
     fk, amp = welch_spectrum(x, fs, nperseg, overlap)
     df = fk[1] - fk[0]
     f = jnp.asarray(f, dtype=float)
@@ -141,15 +159,7 @@ def noise_floor(x, fs, f, band, guard_bins: float = 3.0, nperseg=None, overlap: 
     mask = (d >= guard_bins * df) & (d <= band[..., None])
     n_in = jnp.sum(mask, axis=-1)
     floor = jnp.nanmedian(jnp.where(mask, amp, jnp.nan), axis=-1)
-    if V.is_concrete(n_in):
-        if np.any(np.asarray(n_in) < 2):
-            raise ValueError(f"noise_floor: band = {float(jnp.min(band)):.4g} Hz holds fewer than 2 spectral bins outside "
-                             f"the line's main lobe at resolution fs/nperseg = {float(df):.4g} Hz: use a longer record "
-                             f"or a larger nperseg")
-    else:
-        floor = V.check(n_in < 2, "noise_floor: fewer than 2 spectral bins beside a line; the resolution fs/nperseg "
-                        "is too coarse: use a longer record or a larger nperseg", floor)
-    return jax.lax.stop_gradient(floor)
+    return jax.lax.stop_gradient(floor), n_in, df
 
 
 class MeshLines(NamedTuple):
@@ -202,20 +212,18 @@ def mesh_line_amplitudes(x, fs, mesh_frequency, shaft_frequency, harmonics=(1, 2
     Raises `ValueError` (eagerly, or through `eqx.error_if` under jit) when a line lies
     at or above the Nyquist frequency `fs/2` or below 0.
     """
+    if V.is_concrete(x, mesh_frequency, shaft_frequency):
+        return _mesh_lines_concrete(x, fs, mesh_frequency, shaft_frequency, harmonics, sidebands, nperseg, overlap,
+                                    floor)
     x = jnp.asarray(x)
     f_h, f_s = line_frequencies(mesh_frequency, shaft_frequency, harmonics, sidebands)
     top = jnp.max(f_s)
     if V.is_concrete(top, f_s):
-        if float(top) >= fs / 2:
-            raise ValueError(f"fs = {fs:.6g} Hz cannot resolve the requested lines: the highest, "
-                             f"{float(top):.6g} Hz (harmonic {max(harmonics)} plus sideband {max(sidebands)}), "
-                             f"is at or above fs/2 = {fs / 2:.6g} Hz; ask for fewer harmonics or sample faster")
-        if float(jnp.min(f_s)) < 0:
-            raise ValueError(f"a lower sideband falls below 0 Hz ({float(jnp.min(f_s)):.4g} Hz): ask for fewer sideband "
-                             f"orders than f_m / f_r")
+        _check_line_frequencies(np.asarray(f_s), fs, harmonics, sidebands)
     else:
         x = V.check((top >= fs / 2) | (jnp.min(f_s) < 0),
-                    f"a requested mesh line lies outside [0, fs/2 = {fs / 2:.6g} Hz): fewer harmonics, or sample faster", x)
+                    f"a requested mesh line lies outside [0, fs/2 = {fs / 2:.6g} Hz): fewer harmonics, or sample faster",
+                    x)
     harm = line_amplitude(x, fs, f_h, nperseg, overlap)
     side = line_amplitude(x, fs, f_s, nperseg, overlap)
     fr = jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))
@@ -227,6 +235,59 @@ def mesh_line_amplitudes(x, fs, mesh_frequency, shaft_frequency, harmonics=(1, 2
     n_win = x.shape[-1] if nperseg is None else nperseg
     bins = fr[:, None] * jnp.asarray(sidebands, dtype=float)[None, :] * (n_win / fs)
     return MeshLines(harm, side, hf, sf, f_h, f_s, bins)
+
+
+def _check_line_frequencies(f_s, fs, harmonics, sidebands):
+    top = float(np.max(f_s))
+    if top >= fs / 2:
+        raise ValueError(f"fs = {fs:.6g} Hz cannot resolve the requested lines: the highest, "
+                         f"{top:.6g} Hz (harmonic {max(harmonics)} plus sideband {max(sidebands)}), "
+                         f"is at or above fs/2 = {fs / 2:.6g} Hz; ask for fewer harmonics or sample faster")
+    if float(np.min(f_s)) < 0:
+        raise ValueError(f"a lower sideband falls below 0 Hz ({float(np.min(f_s)):.4g} Hz): ask for fewer sideband "
+                         f"orders than f_m / f_r")
+
+
+def _mesh_lines_values(x, mesh_frequency, shaft_frequency, fs, harmonics, sidebands, nperseg, overlap, floor):
+    """The arithmetic of `mesh_line_amplitudes`, unchecked: `(MeshLines, fewest bins beside a
+    line, bin width)`."""
+    f_h, f_s = line_frequencies(mesh_frequency, shaft_frequency, harmonics, sidebands)
+    harm = line_amplitude(x, fs, f_h, nperseg, overlap)
+    side = line_amplitude(x, fs, f_s, nperseg, overlap)
+    fr = jnp.atleast_1d(shaft_frequency)
+    if floor:
+        hf, n_h, df = _noise_floor(x, fs, f_h, 0.5 * fr[:, None], 3.0, nperseg, overlap)
+        sf, n_s, _ = _noise_floor(x, fs, f_s, 0.5 * fr[:, None, None, None], 3.0, nperseg, overlap)
+        n_in = jnp.minimum(jnp.min(n_h), jnp.min(n_s))
+    else:
+        hf, sf = jnp.zeros_like(harm), jnp.zeros_like(side)
+        n_in, df = jnp.asarray(2), jnp.asarray(fs / x.shape[-1])
+    n_win = x.shape[-1] if nperseg is None else nperseg
+    bins = fr[:, None] * jnp.asarray(sidebands, dtype=float)[None, :] * (n_win / fs)
+    return MeshLines(harm, side, hf, sf, f_h, f_s, bins), n_in, df
+
+
+_mesh_lines_jit = jax.jit(_mesh_lines_values, static_argnames=("fs", "harmonics", "sidebands", "nperseg", "overlap",
+                                                               "floor"))
+_mesh_lines_cached = cached(_mesh_lines_jit)
+
+
+def _mesh_lines_concrete(x, fs, mesh_frequency, shaft_frequency, harmonics, sidebands, nperseg, overlap, floor):
+    # a recording or a finished simulation: one compiled program (kept in the program
+    # cache, `gearjax._programs`, with the compilation cache on) instead of about a hundred
+    # eager operations, each lowered and compiled on its own; the checks read its results
+    x = jnp.asarray(x)
+    fm = jnp.atleast_1d(jnp.asarray(mesh_frequency, dtype=float))
+    fr = jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))
+    harmonics, sidebands = tuple(np.asarray(harmonics).tolist()), tuple(np.asarray(sidebands).tolist())
+    _segmentation(x.shape[-1], nperseg, overlap)  # its errors, before the program is traced
+    lines, n_in, df = _mesh_lines_cached(x, fm, fr, fs=float(fs), harmonics=harmonics, sidebands=sidebands,
+                                         nperseg=None if nperseg is None else int(nperseg), overlap=float(overlap),
+                                         floor=bool(floor))
+    _check_line_frequencies(np.asarray(lines.sideband_frequency), fs, harmonics, sidebands)
+    if floor and int(n_in) < 2:
+        raise ValueError(_floor_message(float(0.5 * np.min(np.asarray(fr))), float(df)))
+    return lines
 
 
 def mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), signal=None, nperseg=None, overlap: float = 0.5,

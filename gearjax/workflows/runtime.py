@@ -139,10 +139,15 @@ def use_compilation_cache(path: str | os.PathLike | None = None) -> str | None:
     `path` overrides it. **Returns:** the folder used, or None when the cache is off.
     **Raises:** `OSError` naming the folder when it cannot be created.
 
-    Programs that compile in under 0.5 s are not stored (JAX's
-    `jax_persistent_cache_min_compile_time_secs`). The cache holds only compiled programs,
-    keyed by the program, the JAX version and the device, so it never returns another
-    model's result; deleting the folder is always safe.
+    Every program is stored, however quickly it compiles (JAX's
+    `jax_persistent_cache_min_compile_time_secs` is set to 0). JAX keys each compiled
+    program by the program itself, the JAX version and the device. Beside them, in the
+    subfolder `gearjax-programs`, gearjax keeps the traced programs of a simulation and of
+    the mesh-line analysis (`jax.export`), keyed by the gearjax source, the library versions,
+    the structure and the non-array values of the arguments and the shapes of the arrays,
+    so that a later process need not trace them again either (the simulation's only while
+    equinox's runtime checks return NaN, as in `gearjax simulate`). Neither ever returns
+    another model's result; deleting the folder is always safe.
     """
     import jax
 
