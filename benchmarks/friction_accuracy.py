@@ -93,8 +93,9 @@ def instantaneous(gb, op, quick):
     return rows
 
 
-def harmonics(gb, op, quick):
+def harmonics(gb, op, quick, fs=None):
     kw = dict(duration=0.01, settle=0.005) if quick else dict(duration=0.1, settle=0.05)
+    kw["fs"] = fs
     ref = np.asarray(gj.mesh_lines(gj.simulate(eqx.tree_at(lambda g: g.friction, gb, gj.XuKahramanEHL(n_gauss=32)),
                                                op, **kw)).harmonics)
     rows = []
@@ -146,20 +147,26 @@ def main(argv=None):
     ap.add_argument("--no-harmonics", action="store_true")
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--fs", type=float, help="sample rate of the harmonics' sensor signal, Hz (default: simulate's, "
+                    "1/(4 dt) = 50 kHz, where mesh harmonics above 25 kHz fold onto the band; 1/dt = 200 kHz has none "
+                    "that matter: docs/model/numerics.md, 'Sampling and aliasing')")
+    ap.add_argument("--no-instantaneous", action="store_true")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     gb, op = gj.load_gearbox()
-    out = {"machine": platform.machine(), "jax": jax.__version__}
-    out["instantaneous"] = instantaneous(gb, op, a.quick)
-    worn = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, 2.5e-4)
-    out["instantaneous_worn"] = instantaneous(worn, op, a.quick)
-    for key in ("instantaneous", "instantaneous_worn"):
+    out = {"machine": platform.machine(), "jax": jax.__version__, "harmonics_fs_hz": a.fs or 1 / (4 * 5e-6)}
+    if not a.no_instantaneous:
+        out["instantaneous"] = instantaneous(gb, op, a.quick)
+        worn = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, 2.5e-4)
+        out["instantaneous_worn"] = instantaneous(worn, op, a.quick)
+    for key in ("instantaneous", "instantaneous_worn") if not a.no_instantaneous else ():
         print(f"{key}: largest error / largest |value| over the states, stage 1 / stage 2")
         for r in out[key]:
             print(f"  {r['method']:34s} F_f {r['F_f'][0]:.2e} / {r['F_f'][1]:.2e}   T_fp {r['T_fp'][0]:.2e} / {r['T_fp'][1]:.2e}")
     if not a.no_harmonics:
-        out["harmonics"] = harmonics(gb, op, a.quick)
-        print("1x-3x harmonics against 32 Gauss points per segment: largest relative error (stage 1 / stage 2)")
+        out["harmonics"] = harmonics(gb, op, a.quick, a.fs)
+        print(f"1x-3x harmonics (sampled at {out['harmonics_fs_hz']:g} Hz) against 32 Gauss points per segment: "
+              "largest relative error (stage 1 / stage 2)")
         for r in out["harmonics"]:
             print(f"  {r['method']:10s} {r['max_rel_error']:.2e}  ({r['per_stage'][0]:.2e} / {r['per_stage'][1]:.2e})")
     if not a.no_speed:

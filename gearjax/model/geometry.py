@@ -6,7 +6,6 @@ respect to every float parameter of the stage; tooth numbers are static integers
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -73,14 +72,8 @@ def stage_geometry(stage) -> StageGeometry:
     (corrects thesis Eq 5.29, which is only right without profile shift),
     `eps_a = L_CD/p_bt`, `eps_b = b sin(beta)/(pi m_n)`.
     """
-    # one compiled program (a gearbox being built runs it eagerly, where its ~40 operations
-    # would each be compiled on their own)
-    return _stage_geometry(stage.z_p, stage.z_g, stage.m_n, stage.alpha_n, stage.beta, stage.b, stage.x_p, stage.x_g,
-                           stage.h_a, stage.r_a_p, stage.r_a_g, stage.tool_addendum)
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _stage_geometry(zp, zg, mn, an, beta, b, x_p, x_g, h_a, r_a_p, r_a_g, tool_addendum) -> StageGeometry:
+    zp, zg = stage.z_p, stage.z_g
+    mn, an, beta, b = stage.m_n, stage.alpha_n, stage.beta, stage.b
     alpha_t = jnp.arctan(jnp.tan(an) / jnp.cos(beta))
     r_p = zp * mn / (2.0 * jnp.cos(beta))
     r_g = zg * mn / (2.0 * jnp.cos(beta))
@@ -88,13 +81,13 @@ def _stage_geometry(zp, zg, mn, an, beta, b, x_p, x_g, h_a, r_a_p, r_a_g, tool_a
     r_bg = r_g * jnp.cos(alpha_t)
     beta_b = jnp.arcsin(jnp.sin(beta) * jnp.cos(an))
     p_bt = 2.0 * jnp.pi * r_bp / zp
-    inv_wt = involute(alpha_t) + 2.0 * (x_p + x_g) * jnp.tan(an) / (zp + zg)
+    inv_wt = involute(alpha_t) + 2.0 * (stage.x_p + stage.x_g) * jnp.tan(an) / (zp + zg)
     alpha_wt = inverse_involute(inv_wt, alpha_t)
     a_w = (r_bp + r_bg) / jnp.cos(alpha_wt)
-    r_ap = r_p + (h_a + x_p) * mn if r_a_p is None else r_a_p
-    r_ag = r_g + (h_a + x_g) * mn if r_a_g is None else r_a_g
-    r_fp = r_p - (tool_addendum - x_p) * mn
-    r_fg = r_g - (tool_addendum - x_g) * mn
+    r_ap = r_p + (stage.h_a + stage.x_p) * mn if stage.r_a_p is None else stage.r_a_p
+    r_ag = r_g + (stage.h_a + stage.x_g) * mn if stage.r_a_g is None else stage.r_a_g
+    r_fp = r_p - (stage.tool_addendum - stage.x_p) * mn
+    r_fg = r_g - (stage.tool_addendum - stage.x_g) * mn
     sp = jnp.sqrt(jnp.maximum(r_ap**2 - r_bp**2, 0.0))
     sg = jnp.sqrt(jnp.maximum(r_ag**2 - r_bg**2, 0.0))
     L_AB = (r_bp + r_bg) * jnp.tan(alpha_wt)
