@@ -2,7 +2,7 @@
 (`n_gauss`) against the integrand evaluated once per stage at Chebyshev nodes of each flank
 (`n_nodes`), on the thesis gearbox.
 
-    python benchmarks/friction_accuracy.py [--quick] [--json OUT] [--no-harmonics] [--no-speed]
+    python benchmarks/friction_accuracy.py [--quick] [--json OUT] [--no-instantaneous] [--no-harmonics] [--no-speed] [--fs HZ]
 
 1. Instantaneous friction force F_f and pinion friction torque T_fp of both stages at 500
    states of a trajectory (settled 0.02 s, then 0.01 s at 50 kHz), each method against the
