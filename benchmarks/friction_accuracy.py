@@ -6,11 +6,13 @@
 
 1. Instantaneous friction force F_f and pinion friction torque T_fp of both stages at 500
    states of a trajectory (settled 0.02 s, then 0.01 s at 50 kHz), each method against the
-   Gauss rule at 32 points per segment, and that against the independent NumPy reference
-   (benchmarks/reference_numpy.py) at 64 points. Errors as a share of the largest |F_f|
-   (|T_fp|) of the stage over the states. Also a box with 0.25 mm of pinion wear on stage 1.
+   Gauss rule at 32 points per segment and against the node rule at 48 nodes (two
+   references that share nothing but the integrand), and the independent NumPy reference
+   (benchmarks/reference_numpy.py) at 64 points against both. Errors as a share of the
+   largest |F_f| (|T_fp|) of the stage over the states. Also a box with 0.25 mm of pinion
+   wear on stage 1.
 2. The 1x-3x mesh harmonics of both stages (settle 0.05 s, 0.1 s analysed) against the
-   Gauss rule at 32 points (their largest relative error).
+   Gauss rule at 32 points and against 48 nodes (their largest relative error).
 3. µs per RK4 step of one trajectory (a `lax.scan` RK4 of 4000 steps, as in
    forward_step.py) and per trajectory-step of a vmap batch of 32 wear depths (1000
    steps), the methods interleaved over rounds, best of each.
@@ -37,6 +39,7 @@ from gearjax.model.dynamics import build_model, stage_state
 HERE = Path(__file__).resolve().parent
 GAUSS = (2, 3, 4, 6, 8, 16)
 NODES = (6, 8, 10, 12, 16, 24, 32)
+CONVERGED = 48  # nodes: the second reference (the Gauss rule at 32 points is itself not converged on stage 2)
 
 
 def methods(gauss=GAUSS, nodes=NODES):
@@ -82,14 +85,18 @@ def instantaneous(gb, op, quick):
     r = gj.simulate(gb, op, duration=0.002 if quick else 0.01, settle=0.005 if quick else 0.02)
     t, q, v = r.t, r.q, r.v
     ref_ff, ref_tp = friction_at(gb, op, gj.XuKahramanEHL(n_gauss=32), t, q, v)
+    conv_ff, conv_tp = friction_at(gb, op, gj.XuKahramanEHL(n_nodes=CONVERGED), t, q, v)
     rows = []
     np_ff, np_tp = numpy_reference(gb, op, t[:: 25 if quick else 5], q[:: 25 if quick else 5], v[:: 25 if quick else 5])
     sub = slice(None, None, 25 if quick else 5)
     rows.append({"method": "NumPy reference, 64 Gauss points", "F_f": rel(np_ff, ref_ff[sub]).tolist(),
-                 "T_fp": rel(np_tp, ref_tp[sub]).tolist()})
+                 "T_fp": rel(np_tp, ref_tp[sub]).tolist(), f"F_f_vs_nodes_{CONVERGED}": rel(np_ff, conv_ff[sub]).tolist(),
+                 f"T_fp_vs_nodes_{CONVERGED}": rel(np_tp, conv_tp[sub]).tolist()})
     for name, fr in methods((2, 4) if quick else GAUSS, (8,) if quick else NODES):
         ff, tp = friction_at(gb, op, fr, t, q, v)
-        rows.append({"method": name, "F_f": rel(ff, ref_ff).tolist(), "T_fp": rel(tp, ref_tp).tolist()})
+        rows.append({"method": name, "F_f": rel(ff, ref_ff).tolist(), "T_fp": rel(tp, ref_tp).tolist(),
+                     f"F_f_vs_nodes_{CONVERGED}": rel(ff, conv_ff).tolist(),
+                     f"T_fp_vs_nodes_{CONVERGED}": rel(tp, conv_tp).tolist()})
     return rows
 
 
@@ -98,11 +105,16 @@ def harmonics(gb, op, quick, fs=None):
     kw["fs"] = fs
     ref = np.asarray(gj.mesh_lines(gj.simulate(eqx.tree_at(lambda g: g.friction, gb, gj.XuKahramanEHL(n_gauss=32)),
                                                op, **kw)).harmonics)
-    rows = []
-    for name, fr in methods((4,) if quick else (2, 4, 6, 8, 16), (8,) if quick else (8, 10, 12, 16, 24, 32, 48)):
-        h = np.asarray(gj.mesh_lines(gj.simulate(eqx.tree_at(lambda g: g.friction, gb, fr), op, **kw)).harmonics)
+    rows, h_of = [], {}
+    for name, fr in methods((4,) if quick else (2, 4, 6, 8, 16), (8,) if quick else (8, 10, 12, 16, 24, 32, CONVERGED)):
+        h = h_of[name] = np.asarray(gj.mesh_lines(gj.simulate(eqx.tree_at(lambda g: g.friction, gb, fr), op,
+                                                              **kw)).harmonics)
         e = np.abs(h - ref) / np.abs(ref)
         rows.append({"method": name, "max_rel_error": float(np.max(e)), "per_stage": np.max(e, axis=1).tolist()})
+    conv = h_of.get(f"nodes {CONVERGED}")
+    for r in rows:  # against the node rule at its highest count, where run
+        if conv is not None:
+            r[f"max_rel_error_vs_nodes_{CONVERGED}"] = float(np.max(np.abs(h_of[r["method"]] - conv) / np.abs(conv)))
     return rows
 
 
@@ -113,7 +125,7 @@ def speed(gb, op, quick, rounds):
     n = 200 if quick else 4000
     run = make_run(n)
     cases = [(name, eqx.tree_at(lambda g: g.friction, gb, fr))
-             for name, fr in methods((4,) if quick else (4, 6, 8), (8,) if quick else (8, 10, 12, 16))]
+             for name, fr in methods((4,) if quick else (4, 8), (8,) if quick else (8, 10, 12, 16))]
     for _, g in cases:
         jax.block_until_ready(run(g, op))
     best = {name: np.inf for name, _ in cases}
@@ -162,13 +174,18 @@ def main(argv=None):
     for key in ("instantaneous", "instantaneous_worn") if not a.no_instantaneous else ():
         print(f"{key}: largest error / largest |value| over the states, stage 1 / stage 2")
         for r in out[key]:
-            print(f"  {r['method']:34s} F_f {r['F_f'][0]:.2e} / {r['F_f'][1]:.2e}   T_fp {r['T_fp'][0]:.2e} / {r['T_fp'][1]:.2e}")
+            extra = (f"   vs {CONVERGED} nodes: F_f {r[f'F_f_vs_nodes_{CONVERGED}'][0]:.2e} / {r[f'F_f_vs_nodes_{CONVERGED}'][1]:.2e}"
+                     if f"F_f_vs_nodes_{CONVERGED}" in r else "")
+            print(f"  {r['method']:34s} F_f {r['F_f'][0]:.2e} / {r['F_f'][1]:.2e}   T_fp {r['T_fp'][0]:.2e} / {r['T_fp'][1]:.2e}"
+                  + extra)
     if not a.no_harmonics:
         out["harmonics"] = harmonics(gb, op, a.quick, a.fs)
         print(f"1x-3x harmonics (sampled at {out['harmonics_fs_hz']:g} Hz) against 32 Gauss points per segment: "
               "largest relative error (stage 1 / stage 2)")
         for r in out["harmonics"]:
-            print(f"  {r['method']:10s} {r['max_rel_error']:.2e}  ({r['per_stage'][0]:.2e} / {r['per_stage'][1]:.2e})")
+            conv = r.get(f"max_rel_error_vs_nodes_{CONVERGED}")
+            print(f"  {r['method']:10s} {r['max_rel_error']:.2e}  ({r['per_stage'][0]:.2e} / {r['per_stage'][1]:.2e})"
+                  + (f"   vs {CONVERGED} nodes {conv:.2e}" if conv is not None else ""))
     if not a.no_speed:
         out["speed"] = speed(gb, op, a.quick, a.rounds)
         print("µs per RK4 step: one trajectory / per trajectory-step in a vmap batch of 32 (best over interleaved rounds)")

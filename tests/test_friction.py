@@ -313,6 +313,40 @@ def test_chebyshev_rule_interpolates_and_integrates():
             gj.XuKahramanEHL(n_nodes=bad)
 
 
+def test_stage_series_integrates_a_signed_constant_over_segments_across_the_break():
+    """The flank parts of the per-stage friction integral (`stage_series`, `segment_shares`):
+    with a constant coefficient and a sharp sign the integrand is -mu on the approach flank
+    and +mu on the recess flank, so each segment's force share is +-mu l and its torque
+    share +-mu l rho_p(midpoint) (rho_p linear in u), exactly; checked on a stage-2-like
+    flank whose break (the pinion radius reaching its clamp) falls 0.27 mm into the approach
+    flank, with segments on either side of the break, across it and across the graded part
+    next to the pitch point."""
+    from gearjax.model.friction import RHO_MIN, segment_shares, stage_series
+
+    L_AC, L_CB, L_CP, L_CD = 0.23e-3, 25.6e-3, 4.44e-3, 9.19e-3
+    assert 0.05 * L_CP < RHO_MIN - L_AC < L_CP  # the break is the clamp's place, inside the flank
+    wp = 190.0
+    wg = wp * (L_AC + L_CP) / (L_CB - L_CP)  # V_s = 0 at the pitch point
+    mu = 0.05
+    fr = gj.ConstantFriction(mu=mu, v_eps=1e-9, n_nodes=9)
+    one = [jnp.array([x]) for x in (3e5, wp, wg, L_AC, L_CB, L_CP, L_CD, 0.95, 2.26e11, 1e-7)]
+    series = stage_series(fr, fr.n_nodes, *one, 0.1)
+    rng = np.random.default_rng(1)
+    a = np.concatenate([[0.0, 0.1e-3, 0.2e-3, 1e-3], rng.uniform(0, L_CP, 8)])
+    b = np.concatenate([[0.27e-3, 0.5e-3, L_CP, L_CP - 1e-6], rng.uniform(0, L_CP, 8)])
+    lo_a, hi_a = np.minimum(a, b), np.maximum(a, b)
+    c = rng.uniform(L_CP, L_CD, (2, 12))
+    lo_r, hi_r = np.min(c, axis=0), np.max(c, axis=0)
+    lo_r[0], hi_r[0] = L_CP, L_CD
+    lo, hi = np.stack([lo_a, lo_r], 1), np.stack([hi_a, hi_r], 1)  # (12 pairs, 2 flanks)
+    length = 1.3 * (hi - lo) + 1e-4
+    ff, tp = segment_shares(series, jnp.asarray(0.5 * (lo + hi)), jnp.asarray(0.5 * (hi - lo)), jnp.asarray(length))
+    sign = np.array([-1.0, 1.0])
+    np.testing.assert_allclose(np.asarray(ff), np.sum(sign * mu * length, axis=1), rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(np.asarray(tp), np.sum(sign * mu * length * (L_AC + 0.5 * (lo + hi)), axis=1),
+                               rtol=1e-11, atol=1e-20)
+
+
 @pytest.fixture(scope="module")
 def trajectory_states(thesis):
     """120 states of the thesis gearbox after 5 ms, 50 kHz."""
@@ -334,21 +368,22 @@ def _stage_loads(gb, op, fr, t, q, v):
 @pytest.mark.parametrize("wear", [0.0, 2.5e-4])
 def test_friction_integral_per_stage_converges_to_the_gauss_rule(thesis, trajectory_states, wear):
     """The friction force and pinion torque of both stages with the integrand evaluated once
-    per stage (`n_nodes`), against 32 Gauss points per contact segment, as a share of the
-    largest value of the stage over the states: 12 nodes within 0.5 %, 32 nodes within
-    0.05 %; 4 Gauss points per segment miss 0.5 % (benchmarks/friction_accuracy.py, which
-    has the whole ladder, measures 0.27 %, 0.048 % and 3.0 %, each the stage-2 force)."""
+    per stage (`n_nodes`), as a share of the largest value of the stage over the states:
+    10 nodes within 0.1 % of 48 nodes; 48 nodes and 32 Gauss points per contact segment, two
+    rules that share nothing but the integrand, within 0.05 % of each other; 4 Gauss points
+    per segment miss 0.5 % (benchmarks/friction_accuracy.py, which has the whole ladder,
+    measures 0.027 %, 0.023 % and 3.0 %, each the stage-2 force)."""
     gb, op = thesis
     gb = eqx.tree_at(lambda g: g.stages[0].wear_depth, gb, wear)
     t, q, v = trajectory_states
-    ref = _stage_loads(gb, op, gj.XuKahramanEHL(n_gauss=32), t, q, v)
+    ref = _stage_loads(gb, op, gj.XuKahramanEHL(n_nodes=48), t, q, v)
     scale = np.max(np.abs(ref), axis=0)
 
     def err(fr):
         return np.max(np.abs(_stage_loads(gb, op, fr, t, q, v) - ref), axis=0) / scale
 
-    assert np.max(err(gj.XuKahramanEHL(n_nodes=12))) < 5e-3
-    assert np.max(err(gj.XuKahramanEHL(n_nodes=32))) < 5e-4
+    assert np.max(err(gj.XuKahramanEHL(n_nodes=10))) < 1e-3
+    assert np.max(err(gj.XuKahramanEHL(n_gauss=32))) < 5e-4
     assert np.max(err(gj.XuKahramanEHL(n_gauss=4))) > 5e-3  # the default Gauss rule is the coarser one
 
 

@@ -607,7 +607,7 @@ def _stage_friction(model: Model, friction, w, omega_p, omega_g, segs, n1):
     def stages(f):
         return jnp.stack([jnp.asarray(f(j), dtype=float) for j in range(2)])
 
-    lo, half, series = stage_series(
+    series = stage_series(
         friction, friction.n_nodes, w, omega_p, omega_g, stages(lambda j: g[j].L_AC),
         stages(lambda j: g[j].L_AB - g[j].L_AC), stages(lambda j: g[j].L_CP), stages(lambda j: g[j].L_CD),
         stages(lambda j: jnp.cos(g[j].beta_b)), jnp.stack(model.e_eff), L.roughness[jnp.array([0, n1])], inlet_oil(model))
@@ -616,7 +616,7 @@ def _stage_friction(model: Model, friction, w, omega_p, omega_g, segs, n1):
     def expand(x):  # (2, ...) -> (P, ...), a concatenation of broadcasts (see `build_layout`)
         return jnp.concatenate([jnp.broadcast_to(x[0], (n1,) + x.shape[1:]), jnp.broadcast_to(x[1], (n2,) + x.shape[1:])])
 
-    a, b = segment_shares(expand(lo), expand(half), expand(series), segs.mid, segs.half, segs.length)
+    a, b = segment_shares(type(series)(*map(expand, series)), segs.mid, segs.half, segs.length)
     w_pair = expand(w)
     return w_pair * a, w_pair * b
 

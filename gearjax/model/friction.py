@@ -347,15 +347,16 @@ class AbstractFrictionModel(eqx.Module):
 
     `n_nodes` (static, default 0: off) integrates per stage instead: the friction integrand
     depends on the position u along the path of contact only (the load per length and
-    the speeds are the stage's), so it is evaluated once per stage at `n_nodes` Chebyshev
-    nodes of each flank (approach and recess, split at the pitch point), and each
-    segment takes its share from the antiderivative of the interpolating series at its
-    ends (`stage_series`, `segment_shares`). Against 32 Gauss points per segment, 12 nodes
-    put the 1x-3x harmonics within 0.10 % and the instantaneous friction force within
-    0.27 % of its largest value (stage 2; 4 Gauss points: 2.5 % and 3.0 %), at 1.25-1.30x
-    the cost per RK4 step of 4 Gauss points on XLA:CPU for one trajectory and 2.7x in a
-    vmap batch; 8 nodes: 0.17 % and 0.42 % at 0.96-1.05x and 1.9x.
-    Gearboxes with manufacturing errors give each pair its own load per length and use
+    the speeds are the stage's), so it is evaluated once per stage at fixed nodes of each
+    flank (approach and recess, split at the pitch point; each flank cut again where a
+    radius of curvature reaches its clamp, and its `n_nodes` nodes next to the pitch point
+    graded toward it), and each segment takes its share from the antiderivative of the
+    interpolating series at its ends (`stage_series`, `segment_shares`). 10 nodes put the
+    1x-3x harmonics within 0.014 % of 32 Gauss points per segment and the instantaneous
+    friction force within 0.027 % of its largest value (stage 2; 4 Gauss points: 2.5 %
+    and 3.0 %), for 1.4-1.9x the cost per RK4 step of 4 Gauss points on XLA:CPU for one trajectory and
+    2.5-3.2x in a vmap batch (three runs; benchmarks/README.md, "The friction integral per
+    stage"). Gearboxes with manufacturing errors give each pair its own load per length and use
     the Gauss rule whatever `n_nodes` says."""
 
     v_eps: eqx.AbstractVar[float]
@@ -812,11 +813,11 @@ def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_
         one = [jnp.reshape(jnp.asarray(a, dtype=float), (1,)) for a in
                (w, omega_p, omega_g, geom.L_AC, geom.L_AB - geom.L_AC, geom.L_CP, geom.L_CD, jnp.cos(geom.beta_b), e_eff,
                 roughness)]
-        lo, half, series = stage_series(model, model.n_nodes, *one, oil)
+        series = stage_series(model, model.n_nodes, *one, oil)  # leading axis 1: broadcast to the pairs
         mid = jnp.stack([seg.mid for seg in segments], axis=1)
         half_s = jnp.stack([seg.half for seg in segments], axis=1)
         ls = jnp.stack([seg.length for seg in segments], axis=1)
-        ff_s, tp_s = segment_shares(lo[0], half[0], series[0], mid, half_s, ls)
+        ff_s, tp_s = segment_shares(series, mid, half_s, ls)
         ff, tp = w * jnp.sum(ff_s), w * jnp.sum(tp_s)
         tg = (geom.L_AB) * ff - tp  # rho_p + rho_g = L_AB
         # the friction power -sum qm V_s with V_s = w_p rho_p - w_g rho_g
@@ -842,6 +843,19 @@ def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_
 # nodes along the path of contact, and each segment's share from its antiderivative.
 
 
+
+def far_nodes(n: int) -> int:
+    """Chebyshev nodes on the part of a flank beyond its break (`stage_series`) for n nodes
+    on the part next to the pitch point: `max(2, n // 5)`, 2 (a straight line) up to 14
+    nodes; the part is short (at most `FAR_SHARE[1]` of the flank, 5 % where no radius is
+    clamped) and its integrand smooth, so that the rule still converges as n grows."""
+    return max(2, int(n) // 5)
+
+
+FAR_SHARE = (0.05, 0.9)  # the break's place on a flank, as a share of its length from the far end: bounds
+GRADING = 0.1  # alpha of the near part's map s = (tau^2 + alpha tau)/(1 + alpha)
+
+
 @functools.cache
 def chebyshev_rule(n: int):
     """NumPy constants of the n-point Chebyshev rule on [-1, 1]: the nodes `x_k = cos(pi (k +
@@ -859,6 +873,30 @@ def chebyshev_rule(n: int):
     return x, V, A @ V
 
 
+@functools.cache
+def _part_rule(n: int, graded: bool):
+    """NumPy constants of one part of a flank: the map's share `s(tau)` of the part's length
+    at the n Chebyshev nodes (tau = (x + 1)/2 in [0, 1]), the matrix from the integrand's
+    values at the nodes to the antiderivative's series in x (the integrand times ds/dtau and
+    dtau/dx = 1/2 folded in) and that matrix's shape."""
+    x, _, M = chebyshev_rule(n)
+    tau = 0.5 * (x + 1.0)
+    if graded:
+        s = (tau * tau + GRADING * tau) / (1.0 + GRADING)
+        ds = (2.0 * tau + GRADING) / (1.0 + GRADING)
+    else:
+        s, ds = tau, np.ones_like(tau)
+    return s, M * (0.5 * ds)[None, :]
+
+
+def _tau(s, graded: bool):
+    """The inverse of `_part_rule`'s map: tau in [0, 1] from the share s in [0, 1]."""
+    if not graded:
+        return s
+    a = GRADING
+    return 0.5 * (jnp.sqrt(a * a + 4.0 * (1.0 + a) * s) - a)
+
+
 def clenshaw(c, x):
     """`sum_j c[..., j] T_j(x)` by Clenshaw's recurrence; `c` (..., m), `x` broadcasting
     against `c[..., 0]`."""
@@ -870,62 +908,93 @@ def clenshaw(c, x):
     return c[..., 0] + x * b1 - b2
 
 
+class FlankSeries(NamedTuple):
+    """The antiderivatives of the friction integrand along the flanks of a stage
+    (`stage_series`). Axes: stage (or pair), flank (approach, recess), part (near the pitch
+    point, beyond the break), then for the series the integrand (g, g rho_p) and the
+    coefficients. A part runs from its anchor (its end toward the pitch point) outward
+    over `length`; its series give `int g dl` from the anchor, in the part's x."""
+
+    anchor: jnp.ndarray  # (..., 2, 2) m from C
+    length: jnp.ndarray  # (..., 2, 2) m
+    near: jnp.ndarray  # (..., 2, 2, n + 1) m, m^2
+    far: jnp.ndarray  # (..., 2, 2, far_nodes(n) + 1)
+
+
+_DIRECTION = np.array([-1.0, 1.0])  # outward from the pitch point: approach toward C, recess toward D
+
+
 def stage_series(model: AbstractFrictionModel, n: int, w, omega_p, omega_g, L_AC, L_CB, L_CP, L_CD, cos_beta_b,
-                 e_eff, roughness, oil):
+                 e_eff, roughness, oil) -> FlankSeries:
     """The antiderivatives of the friction integrand `g(u) = mu(u) tanh(V_s(u)/v_eps)` and
     of `g rho_p` along each flank of each stage (approach `[0, L_CP]`, recess `[L_CP,
-    L_CD]`, u from C), as Chebyshev series through the integrand's values at the n
-    Chebyshev nodes of the flank.
+    L_CD]`, u from C), as Chebyshev series through the integrand's values at fixed nodes
+    (docs/model/friction.md, "The friction integral per stage").
+
+    Each flank is cut in two parts at a break: the place where the radius of curvature of
+    the pinion (approach) or the gear (recess) reaches its clamp `RHO_MIN`, where the
+    integrand has a kink, held within `FAR_SHARE` of the flank's length from its far end.
+    The part beyond the break takes `far_nodes(n)` Chebyshev nodes; the part next to the pitch
+    point, where mu falls to 0 and the smoothed sign turns over a few v_eps/(omega_p +
+    omega_g), takes n nodes graded toward the pitch point by `u = u_pitch +- L s(tau)`,
+    `s = (tau^2 + alpha tau)/(1 + alpha)` (alpha = `GRADING`; Chebyshev in tau), whose
+    inverse is smooth at the pitch point.
 
     **Arguments** (SI), one value per stage, shape (S,): `w` the load per unit length
     (N/m), the shaft speeds (rad/s), the geometry (m; `cos_beta_b`), `e_eff` (Pa),
-    `roughness` (m); `oil` the `InletOil` (or eta0, Pa s). **Returns** `(lo, half, series)`: each flank's start
-    and half-width (m, (S, 2)) and the coefficients (S, 2, 2, n + 1) of the two
-    antiderivatives from the flank's start (m and m^2; T_0..T_n in the flank's variable
-    x = (u - lo)/half - 1).
+    `roughness` (m); `oil` the `InletOil` (or eta0, Pa s). **Returns** a `FlankSeries` with
+    leading axis S.
     """
-    x, _, M = chebyshev_rule(n)
-    lo = jnp.stack([jnp.zeros_like(L_CP), L_CP], axis=-1)  # (S, 2)
-    hi = jnp.stack([L_CP, L_CD], axis=-1)
-    half = 0.5 * (hi - lo)
-    u = 0.5 * (lo + hi)[..., None] + half[..., None] * x  # (S, 2, n)
+    s_near, m_near = _part_rule(n, True)
+    s_far, m_far = _part_rule(far_nodes(n), False)
+    lo_share, hi_share = FAR_SHARE
+    L_R = L_CD - L_CP
+    brk_a = jnp.clip(RHO_MIN - L_AC, lo_share * L_CP, hi_share * L_CP)  # approach: rho_p = RHO_MIN
+    brk_r = jnp.clip(L_CB - RHO_MIN, L_CD - hi_share * L_R, L_CD - lo_share * L_R)  # recess: rho_g = RHO_MIN
+    anchor = jnp.stack([jnp.stack([L_CP, brk_a], -1), jnp.stack([L_CP, brk_r], -1)], -2)  # (S, 2, 2)
+    length = jnp.stack([jnp.stack([L_CP - brk_a, brk_a], -1), jnp.stack([brk_r - L_CP, L_CD - brk_r], -1)], -2)
+    d = _DIRECTION
+    u = jnp.concatenate([anchor[..., 0, None] + (d * length[..., 0])[..., None] * s_near,
+                         anchor[..., 1, None] + (d * length[..., 1])[..., None] * s_far], axis=-1)  # (S, 2, n + F)
 
     def ex(a):
         return jnp.asarray(a)[..., None, None]
 
     kin = kinematics_at(u, ex(L_AC), ex(L_CB), ex(cos_beta_b), ex(omega_p), ex(omega_g), ex(w), ex(e_eff))
     g = model.signed(model.coefficient(kin, as_inlet(oil), ex(roughness)), kin.v_s)
-    vals = jnp.stack([g, g * kin.rho_p], axis=-2)  # (S, 2, 2, n)
-    # the map from the node values to the series written out as n products with the
-    # columns of M, not `@` or a product and a reduction (benchmarks/README.md, "The
-    # friction integral per stage")
+    vals = jnp.stack([g, g * kin.rho_p], axis=-2)  # (S, 2 flanks, 2 integrands, n + F)
     # products and sums, not `@` (benchmarks/README.md, "The friction integral per stage")
-    return lo, half, jnp.sum(vals[..., None, :] * M, axis=-1) * half[..., None, None]
+    near = jnp.sum(vals[..., None, :n] * m_near, axis=-1) * length[..., 0, None, None]
+    far = jnp.sum(vals[..., None, n:] * m_far, axis=-1) * length[..., 1, None, None]
+    return FlankSeries(anchor, length, near, far)
 
 
 NARROW = 1e-4  # of a flank's half-width: the narrowest span a segment's mean is taken over
 
 
-def segment_shares(lo, half, series, mid, seg_half, length):
-    """The friction force and pinion torque per unit load of each pair of one stage, `(sum_f
-    l_f mean_f g, sum_f l_f mean_f g rho_p)` over its flanks f, from the stage's series
-    (`stage_series` of one stage: `lo`, `half` (2,), `series` (2, 2, n + 1)) and the
-    contact segments of its pairs (transverse midpoint `mid`, half-span `seg_half`, length
-    `length`, m, (n, 2)).
+def segment_shares(series: FlankSeries, mid, seg_half, length):
+    """The friction force and pinion torque per unit load of each pair of one stage or of
+    the fused pairs, `(sum_f l_f mean_f g, sum_f l_f mean_f g rho_p)` over its flanks f,
+    from the stages' series (`stage_series`, leading axis 1 or the pairs') and the contact
+    segments of the pairs (transverse midpoint `mid`, half-span `seg_half`, length `length`,
+    m, (P, 2)).
 
-    The mean of g over a segment is the antiderivative's difference over its span divided
-    by the span, taken over at least `NARROW` of the flank's half-width about the midpoint
-    (0.2-0.4 um on the thesis gears): a spur line (span 0) then gets the integrand at its
-    midpoint to a relative error of order NARROW^2, and no select or second series is
-    needed. **Returns** two (n,) arrays (m, m^2), to be multiplied by the load per unit
-    length."""
-    inv = 1.0 / jnp.where(half > 0, half, 1.0)
-    centre = lo + half
-    h = jnp.maximum(seg_half, NARROW * half)  # (n, 2)
-    ends = jnp.stack([mid - h, mid + h], axis=-1)  # (n, 2, 2)
-    xe = (ends - centre[..., None]) * inv[..., None]
-    if series.ndim == 3:  # one stage's series for all its pairs
-        series = series[None]
-    prim = clenshaw(series[..., None, :], xe[:, :, None, :])  # (n, 2 flanks, 2 series, 2 ends)
-    share = (length / (2.0 * h))[..., None] * (prim[..., 1] - prim[..., 0])  # (n, 2, 2)
-    return jnp.sum(share[..., 0], axis=-1), jnp.sum(share[..., 1], axis=-1)
+    The antiderivative at a point of a flank is the sum of its two parts' series, each at
+    the point clipped to the part. The mean of g over a segment is the antiderivative's
+    difference over its span divided by the span, taken over at least `NARROW` of the
+    flank's half-width about the midpoint (0.2-0.4 um on the thesis gears): a spur line
+    (span 0) then gets the integrand at its midpoint to a relative error of order NARROW^2,
+    and no select or second series is needed. **Returns** two (P,) arrays (m, m^2), to be
+    multiplied by the load per unit length."""
+    flank_half = 0.5 * jnp.sum(series.length, axis=-1)  # (., 2)
+    h = jnp.maximum(seg_half, NARROW * flank_half)  # (P, 2)
+    ends = jnp.stack([mid - h, mid + h], axis=-1)  # (P, 2 flanks, 2 ends)
+    d = _DIRECTION[:, None, None]
+    share = d * (ends[..., None, :] - series.anchor[..., None]) / series.length[..., None]  # (P, 2, 2 parts, 2 ends)
+    share = jnp.clip(share, 0.0, 1.0)
+    x_near = 2.0 * _tau(share[..., 0, :], True) - 1.0  # (P, 2, 2 ends)
+    x_far = 2.0 * share[..., 1, :] - 1.0
+    prim = (clenshaw(series.near[..., None, :], x_near[..., None, :])
+            + clenshaw(series.far[..., None, :], x_far[..., None, :]))  # (P, 2 flanks, 2 integrands, 2 ends)
+    out = (_DIRECTION[:, None] * length[..., None] / (2.0 * h[..., None])) * (prim[..., 1] - prim[..., 0])  # (P, 2, 2)
+    return jnp.sum(out[..., 0], axis=-1), jnp.sum(out[..., 1], axis=-1)
