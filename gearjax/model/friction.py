@@ -353,11 +353,11 @@ class AbstractFrictionModel(eqx.Module):
     graded toward it), and each segment takes its share from the antiderivative of the
     interpolating series at its ends (`stage_series`, `segment_shares`). 10 nodes put the
     1x-3x harmonics within 0.014 % of 32 Gauss points per segment and the instantaneous
-    friction force within 0.027 % of its largest value (stage 2; 4 Gauss points: 2.5 %
-    and 3.0 %), for 1.4-1.9x the cost per RK4 step of 4 Gauss points on XLA:CPU for one trajectory and
-    2.5-3.2x in a vmap batch (three runs; benchmarks/README.md, "The friction integral per
-    stage"). Gearboxes with manufacturing errors give each pair its own load per length and use
-    the Gauss rule whatever `n_nodes` says."""
+    friction force within 0.028 % of its largest value (stage 2; 4 Gauss points: 2.5 %
+    and 3.0 %), for 1.4-1.9x the cost per RK4 step of 4 Gauss points on XLA:CPU for one
+    trajectory and 2.5-3.2x in a vmap batch (three runs; benchmarks/README.md, "The
+    friction integral per stage"). Gearboxes with manufacturing errors give each pair its
+    own load per length and use the Gauss rule whatever `n_nodes` says."""
 
     v_eps: eqx.AbstractVar[float]
 
@@ -843,7 +843,6 @@ def friction_loads(model: AbstractFrictionModel, segments, geom, omega_p, omega_
 # nodes along the path of contact, and each segment's share from its antiderivative.
 
 
-
 def far_nodes(n: int) -> int:
     """Chebyshev nodes on the part of a flank beyond its break (`stage_series`) for n nodes
     on the part next to the pitch point: `max(2, n // 5)`, 2 (a straight line) up to 14
@@ -878,7 +877,7 @@ def _part_rule(n: int, graded: bool):
     """NumPy constants of one part of a flank: the map's share `s(tau)` of the part's length
     at the n Chebyshev nodes (tau = (x + 1)/2 in [0, 1]), the matrix from the integrand's
     values at the nodes to the antiderivative's series in x (the integrand times ds/dtau and
-    dtau/dx = 1/2 folded in) and that matrix's shape."""
+    dtau/dx = 1/2 folded in; times the part's length, it gives `int g dl` from the anchor)."""
     x, _, M = chebyshev_rule(n)
     tau = 0.5 * (x + 1.0)
     if graded:
@@ -990,7 +989,8 @@ def segment_shares(series: FlankSeries, mid, seg_half, length):
     h = jnp.maximum(seg_half, NARROW * flank_half)  # (P, 2)
     ends = jnp.stack([mid - h, mid + h], axis=-1)  # (P, 2 flanks, 2 ends)
     d = _DIRECTION[:, None, None]
-    share = d * (ends[..., None, :] - series.anchor[..., None]) / series.length[..., None]  # (P, 2, 2 parts, 2 ends)
+    inv = 1.0 / jnp.where(series.length > 0, series.length, 1.0)  # a flank of length 0 carries nothing
+    share = d * (ends[..., None, :] - series.anchor[..., None]) * inv[..., None]  # (P, 2, 2 parts, 2 ends)
     share = jnp.clip(share, 0.0, 1.0)
     x_near = 2.0 * _tau(share[..., 0, :], True) - 1.0  # (P, 2, 2 ends)
     x_far = 2.0 * share[..., 1, :] - 1.0
