@@ -888,10 +888,9 @@ def _part_rule(n: int, graded: bool):
     return s, M * (0.5 * ds)[None, :]
 
 
-def _tau(s, graded: bool):
-    """The inverse of `_part_rule`'s map: tau in [0, 1] from the share s in [0, 1]."""
-    if not graded:
-        return s
+def _tau(s):
+    """The inverse of the graded map of `_part_rule`: tau in [0, 1] from the share s in [0, 1]
+    (the ungraded map is the identity)."""
     a = GRADING
     return 0.5 * (jnp.sqrt(a * a + 4.0 * (1.0 + a) * s) - a)
 
@@ -992,7 +991,7 @@ def segment_shares(series: FlankSeries, mid, seg_half, length):
     inv = 1.0 / jnp.where(series.length > 0, series.length, 1.0)  # a flank of length 0 carries nothing
     share = d * (ends[..., None, :] - series.anchor[..., None]) * inv[..., None]  # (P, 2, 2 parts, 2 ends)
     share = jnp.clip(share, 0.0, 1.0)
-    x_near = 2.0 * _tau(share[..., 0, :], True) - 1.0  # (P, 2, 2 ends)
+    x_near = 2.0 * _tau(share[..., 0, :]) - 1.0  # (P, 2, 2 ends)
     x_far = 2.0 * share[..., 1, :] - 1.0
     prim = (clenshaw(series.near[..., None, :], x_near[..., None, :])
             + clenshaw(series.far[..., None, :], x_far[..., None, :]))  # (P, 2 flanks, 2 integrands, 2 ends)
