@@ -52,7 +52,7 @@ def main(argv=None):
     from scipy import signal as ss
 
     gb, op = gj.load_gearbox()
-    r = gj.simulate(gb, op, duration=total, settle=0.0, fs=FS)
+    r = gj.simulate(gb, op, duration=total, settle=0.0, fs=FS, sensor_filter="none")
     x200, t200 = np.asarray(r.sensor), np.asarray(r.t)
     fm = np.asarray(r.mesh_frequency)
     fr = jnp.stack([r.shaft_frequency[0], r.shaft_frequency[1]])
@@ -110,9 +110,9 @@ def main(argv=None):
                                                       floor=False).harmonics).ravel()
 
         win = dict(duration=0.1, settle=0.05)
-        conv = harmonics(gj.simulate(gb, op, dt=1.25e-6, fs=8e5, **win))
-        fast = gj.simulate(gb, op, fs=FS, **win)
-        rows = {"50 kHz, point samples": harmonics(gj.simulate(gb, op, **win)),
+        conv = harmonics(gj.simulate(gb, op, dt=1.25e-6, fs=8e5, sensor_filter="none", **win))
+        fast = gj.simulate(gb, op, fs=FS, sensor_filter="none", **win)
+        rows = {"50 kHz, point samples": harmonics(gj.simulate(gb, op, sensor_filter="none", **win)),
                 "200 kHz, point samples": harmonics(fast),
                 "50 kHz, gj.decimate from 200 kHz": harmonics(fast, gj.decimate(fast.sensor, FS, 4)[0], 50e3),
                 "50 kHz, sinc2": harmonics(gj.simulate(gb, op, sensor_filter="sinc2", **win)),

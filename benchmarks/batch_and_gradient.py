@@ -77,7 +77,7 @@ def with_params(gb, theta):
 
 
 def gradient_cost(gb, op, seconds, settle):
-    kw = {"duration": seconds, "settle": settle, "dt": 5e-6}
+    kw = {"duration": seconds, "settle": settle, "dt": 5e-6, "sensor_filter": "none"}  # as published
 
     def loss(theta, adjoint="auto"):  # "auto": the forward run as a user runs it (RK4Unrolled)
         return gj.mesh_lines(gj.simulate(with_params(gb, theta), op, adjoint=adjoint, **kw)).harmonics[0, 1]
@@ -117,7 +117,8 @@ def harmonics_time(gb, op, tol=0.01, fs=None):
     of a 0.6 s + 1 s run, and its wall time after compile; sampled at `fs` (Hz, default
     `simulate`'s 50 kHz)."""
     def lines(settle, duration):
-        return np.asarray(gj.mesh_lines(gj.simulate(gb, op, duration=duration, settle=settle, fs=fs)).harmonics)
+        return np.asarray(gj.mesh_lines(gj.simulate(gb, op, duration=duration, settle=settle, fs=fs,
+                                                         sensor_filter="none")).harmonics)
 
     ref = lines(0.6, 1.0)
     grid = []

@@ -37,7 +37,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     gb, op = gj.load_gearbox()
     TRUTH = {"mesh_damping_ratio": 0.065, K1: 1.06 * gj.parameters.get(K1).value(gb, op), "wear_ratio_1": 0.03}
-    settings = Settings(settle=0.005, duration=0.01) if a.quick else Settings()
+    # point samples, as published
+    settings = Settings(settle=0.005, duration=0.01, sensor_filter="none") if a.quick else Settings(sensor_filter="none")
     sig = 20 * np.log10(1.03)
     rows = [{"speed_rpm": sp, "load_nm": 316.0, "oil_temp_c": 60.0, "stage": st, "harmonic": h, "sideband": 0,
              "amplitude": 1.0, "uncertainty_db": sig} for sp in (1485.0, 3590.0) for st in (1, 2) for h in (1, 2, 3)]

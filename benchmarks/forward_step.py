@@ -105,7 +105,8 @@ def main(argv=None):
 
     sim_rows = []
     for label, f in (("diffrax, RK4Unrolled", diffrax_run(RK4Unrolled())), ("diffrax, tableau RK4", diffrax_run(RK4())),
-                     ("gj.simulate", jax.jit(lambda g, o: gj.simulate(g, o, duration=n * 5e-6, settle=0.0).sensor)),
+                     ("gj.simulate", jax.jit(lambda g, o: gj.simulate(g, o, duration=n * 5e-6, settle=0.0,
+                                                                              sensor_filter="none").sensor)),
                      ("gj.simulate, sinc2 sensor", jax.jit(lambda g, o: gj.simulate(
                          g, o, duration=n * 5e-6 - 1e-4, settle=1e-4, sensor_filter="sinc2").sensor))):
         t0 = time.perf_counter()

@@ -113,6 +113,7 @@ def instantaneous(gb, op, quick, numpy_row=True):
 def harmonics(gb, op, quick, fs=None):
     kw = dict(duration=0.01, settle=0.005) if quick else dict(duration=0.1, settle=0.05)
     kw["fs"] = fs
+    kw["sensor_filter"] = "none"  # point samples, as the published tables
     ref = np.asarray(gj.mesh_lines(gj.simulate(eqx.tree_at(lambda g: g.friction, gb, gj.XuKahramanEHL(n_gauss=32)),
                                                op, **kw)).harmonics)
     rows, h_of = [], {}

@@ -58,7 +58,7 @@ def lines(x, resp):
 
 def gearjax_row(gb, op, settle, duration, dt, repeats=3):
     def run():
-        r = gj.simulate(gb, op, duration=duration, settle=settle, dt=dt, fs=FS, init="static")
+        r = gj.simulate(gb, op, duration=duration, settle=settle, dt=dt, fs=FS, init="static", sensor_filter="none")
         jax.block_until_ready(r.sensor)
         return r
 

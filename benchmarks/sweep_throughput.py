@@ -48,14 +48,14 @@ def main(argv=None):
     if a.quick:
         a.points, a.chunk, a.duration, a.settle = 4, 2, 0.01, 0.01
     gb, op = gj.load_gearbox()
-    s = Settings(duration=a.duration, settle=a.settle)
+    s = Settings(duration=a.duration, settle=a.settle, sensor_filter="none")  # point samples, as published
     wear = np.linspace(0.0, 0.1, a.points)
     grid = {"wear_ratio_1": wear}
     rows = []
 
     # sequential single runs (one compiled function, a Python loop)
     one = jax.jit(lambda w: gj.mesh_lines(gj.simulate(gj.with_wear(gb, w), op, duration=s.duration, settle=s.settle,
-                                                      dt=s.dt)).harmonics)
+                                                      dt=s.dt, sensor_filter="none")).harmonics)
     jax.block_until_ready(one(0.0))
     t0 = time.perf_counter()
     seq = np.stack([np.asarray(one(w)) for w in wear])

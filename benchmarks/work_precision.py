@@ -26,10 +26,10 @@ FS = 50_000.0
 
 
 def harmonics(gb, op, duration, settle, **kw):
-    r = gj.simulate(gb, op, duration=duration, settle=settle, fs=FS, **kw)
+    r = gj.simulate(gb, op, duration=duration, settle=settle, fs=FS, sensor_filter="none", **kw)
     jax.block_until_ready(r.q)
     t0 = time.perf_counter()
-    r = gj.simulate(gb, op, duration=duration, settle=settle, fs=FS, **kw)
+    r = gj.simulate(gb, op, duration=duration, settle=settle, fs=FS, sensor_filter="none", **kw)
     h = np.asarray(gj.mesh_lines(r).harmonics)
     return h, time.perf_counter() - t0
 
@@ -62,10 +62,12 @@ def main(argv=None):
     if not a.quick:  # implicit: time a short window only
         window = 0.005
         r = gj.simulate(gb, op, duration=window, settle=0.0, fs=FS, dt=5e-6, solver="kvaerno5", adaptive=True,
+                        sensor_filter="none",
                         rtol=1e-6, atol=1e-10)
         jax.block_until_ready(r.q)
         t0 = time.perf_counter()
         r = gj.simulate(gb, op, duration=window, settle=0.0, fs=FS, dt=5e-6, solver="kvaerno5", adaptive=True,
+                        sensor_filter="none",
                         rtol=1e-6, atol=1e-10)
         jax.block_until_ready(r.q)
         wall = time.perf_counter() - t0

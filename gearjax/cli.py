@@ -91,10 +91,11 @@ def cmd_geometry(args):
 
 
 SENSOR_FILTER_ARG = dict(
-    choices=("none", "sinc2"), default="none", dest="sensor_filter",
-    help="how the sensor signal is sampled: none (default) point samples, where mesh harmonics above fs/2 fold onto "
-    "the band; sinc2 the triangular mean of the acceleration over +-1/fs, flat to 4e-6 up to fs/5, which takes what "
-    "would fold below fs/10 38 dB down or more (63 dB below fs/40), at no extra cost (needs settle >= 5/fs)")
+    choices=("auto", "none", "sinc2"), default="auto", dest="sensor_filter",
+    help="how the sensor signal is sampled: sinc2 the triangular mean of the acceleration over +-1/fs, flat to 4e-6 "
+    "up to fs/5, which takes what would fold below fs/10 38 dB down or more (63 dB below fs/40), at no extra cost "
+    "(needs settle >= 5/fs); none point samples, where mesh harmonics above fs/2 fold onto the band; auto (default) "
+    "sinc2 where settle >= 5/fs, else none")
 
 
 def cmd_simulate(args):
@@ -132,6 +133,7 @@ def cmd_simulate(args):
     with warnings.catch_warnings(record=True) as caught:  # e.g. a record too short for a noise floor
         warnings.simplefilter("always")
         rep = mesh_report(resp, {"speed_rpm": speed, "load_nm": load, "oil_temp_c": temp}, gearbox_sideband_shafts(gb))
+    rep["sensor_filter"] = resp.sensor_filter  # "auto" resolved: how the sensor was sampled
     for w in caught:
         print(f"gearjax: {w.message}", file=sys.stderr)
     from .model.dynamics import uses_errors
@@ -148,7 +150,8 @@ def cmd_simulate(args):
         return
     print(f"operating point: {speed:g} rpm, {load:g} N m (output shaft), oil {temp:g} degC; "
           f"shaft frequencies {', '.join(f'{f:.3f}' for f in rep['shaft_frequency_hz'])} Hz")
-    print(format_lines(rep, "the sensor signal"))
+    sampled = "sinc2-filtered" if resp.sensor_filter == "sinc2" else "point-sampled"
+    print(format_lines(rep, f"the sensor signal, {sampled} at {resp.fs:g} Hz"))
     if c is not None:
         for j in range(2):
             print(f"stage {j + 1} teeth out of contact {100 * c['time_fraction'][j]:.1f} % of the time (mean "
@@ -288,7 +291,7 @@ def cmd_calibrate_rig(args):
 
     if args.targets:
         _fail("give --targets (a target file) or --manifest (recordings of a rig), not both")
-    if args.sensor_filter != "none":
+    if args.sensor_filter not in ("auto", "none"):
         _fail(f"--sensor-filter {args.sensor_filter}: a --manifest calibration reads the bearing forces, not the sensor "
               "signal the filter applies to; leave it out")
     try:

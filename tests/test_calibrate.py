@@ -267,11 +267,16 @@ def test_held_stage_is_the_fit_of_the_free_parameters(thesis, method):
 def test_runout_recovered_from_sidebands(thesis):
     """Targets simulated with a runout of pinion 2 (5 um at 40 deg) on a gearbox whose
     pinion 2 has a known grade-6 pitch-deviation pattern: 1x-3x harmonics and +-1, +-2
-    sidebands of both stages at two speeds, noise-free. The pitch pattern is what makes the
-    phase visible: alone, a runout's sideband amplitudes do not depend on its phase (the
-    phase only turns the sidebands, test_errors). From half the amplitude and phase 0 the
-    fit returns the truth (measured: 5.0000 um, 40.000 deg, loss 1e-16, 10 iterations, 98 s);
-    at 3 % noise the standard errors would be 0.89 um and 10 deg."""
+    sidebands of both stages at two speeds, read from 0.2 s, noise-free. The pitch pattern
+    is what makes the phase visible: alone, a runout's sideband amplitudes do not depend on
+    its phase (the phase only turns the sidebands, test_errors). From half the amplitude and
+    phase 0 the fit returns the truth; at 3 % noise the standard errors are 0.67 um and
+    11 deg (10 of the 60 targets are upper bounds). From the default 0.1 s window, 16
+    sidebands are under the leakage of their harmonic and the errors are 2.2 um and 34 deg;
+    point samples at 50 kHz gave 0.89 um and 10 deg there, but the two lines that carried
+    most of it (stage-2 1x +-2 sidebands) had it from mesh harmonics the sampling folded
+    onto them: with the default sinc2 sensor their sensitivity to the runout is 1 % of
+    that."""
     from gearjax.model.errors import GearErrors, draw_gear_errors, with_gear_errors
 
     gb, _ = thesis
@@ -280,9 +285,10 @@ def test_runout_recovered_from_sidebands(thesis):
     R, P = "runout_pinion_um_2", "runout_phase_pinion_deg_2"
     truth = {R: 5.0, P: 40.0}
     t0 = table(sidebands=(-2, -1, 0, 1, 2), speeds=(1485.0, 1200.0))
-    p = Problem(gb, t0, [R, P])
+    settings = gj.Settings(duration=0.2)  # the +-2 sidebands of stage 2 resolved from their harmonic's leakage
+    p = Problem(gb, t0, [R, P], settings=settings)
     a = np.asarray(jax.jit(p.amplitudes)(p.theta_of(truth))[0])
-    p = Problem(gb, dataclasses.replace(t0, amplitude=a), [R, P])
+    p = Problem(gb, dataclasses.replace(t0, amplitude=a), [R, P], settings=settings)
     res = fit(p, progress=False, max_iter=30, theta0=p.theta_of({R: 2.5, P: 0.0}))
     assert abs(res.values[R] / truth[R] - 1) < 0.10
     assert abs(res.values[P] - truth[P]) < 10.0

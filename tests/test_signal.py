@@ -495,9 +495,9 @@ def test_decimate_errors():
 
 @pytest.fixture(scope="module")
 def fast_sampled(thesis):
-    """The thesis gearbox, 0.05 s + 0.1 s sampled at 200 kHz (the 5 us step's rate)."""
+    """The thesis gearbox, 0.05 s + 0.1 s point-sampled at 200 kHz (the 5 us step's rate)."""
     gb, op = thesis
-    return gj.simulate(gb, op, duration=0.1, settle=0.05, fs=2e5)
+    return gj.simulate(gb, op, duration=0.1, settle=0.05, fs=2e5, sensor_filter="none")
 
 
 def _harmonics(r, x, fs):
@@ -545,14 +545,38 @@ def test_sinc2_sensor_reads_the_fast_sampled_lines(thesis, fast_sampled):
     r = fast_sampled
     ref = _harmonics(r, r.sensor, 2e5)
     f = gj.simulate(gb, op, duration=0.1, settle=0.05, sensor_filter="sinc2")
-    assert f.fs == pytest.approx(5e4) and f.sensor.shape == (5000,)
+    assert f.fs == pytest.approx(5e4) and f.sensor.shape == (5000,) and f.sensor_filter == "sinc2"
     np.testing.assert_allclose(np.asarray(f.t), np.asarray(r.t)[::4], rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.asarray(f.q), np.asarray(r.q)[::4], rtol=0, atol=1e-15)
     got = np.asarray(gj.mesh_lines(f).harmonics)
     assert np.max(np.abs(got / ref - 1)) < 2e-4
-    with pytest.raises(ValueError, match=r"settle = 5e-05 s is too short for sensor_filter = 'sinc2'.*settle >= 0.0001 s"):
+    with pytest.raises(ValueError, match=r"settle = 5e-05 s is too short for sensor_filter = 'sinc2'.*settle >= 0.0001 s"
+                       r".*or sensor_filter = 'none'"):
         gj.simulate(gb, op, duration=0.01, settle=5e-5, sensor_filter="sinc2")
-    with pytest.raises(ValueError, match="sensor_filter = 'kaiser' is not known: 'none' .* or 'sinc2'"):
+    with pytest.raises(ValueError, match="sensor_filter = 'kaiser' is not known: 'auto' .*, 'none' .* or 'sinc2'"):
         gj.simulate(gb, op, duration=0.01, sensor_filter="kaiser")
     with pytest.raises(ValueError, match="Settings.sensor_filter = 'x' is not known"):
         gj.Settings(sensor_filter="x")
+
+
+def test_default_sensor_filter_is_sinc2_where_the_settling_time_allows(thesis):
+    """`sensor_filter="auto"`, the default of `simulate` and `Settings`: the sinc2 sensor
+    where `settle` >= 5/fs (the same arrays as asking for it), point samples where the
+    settling time is shorter (the same arrays as `sensor_filter="none"`), and
+    `Response.sensor_filter` says which was used."""
+    gb, op = thesis
+    kw = dict(duration=0.004, dt=5e-6)
+    auto = gj.simulate(gb, op, settle=0.002, **kw)
+    sinc2 = gj.simulate(gb, op, settle=0.002, sensor_filter="sinc2", **kw)
+    point = gj.simulate(gb, op, settle=0.002, sensor_filter="none", **kw)
+    assert auto.sensor_filter == "sinc2" and point.sensor_filter == "none"
+    np.testing.assert_array_equal(np.asarray(auto.sensor), np.asarray(sinc2.sensor))
+    assert np.max(np.abs(np.asarray(auto.sensor) - np.asarray(point.sensor))) > 0  # a different sampling
+    for settle in (0.0, 9.9e-5):  # under 5 samples at 50 kHz
+        a = gj.simulate(gb, op, settle=settle, **kw)
+        p = gj.simulate(gb, op, settle=settle, sensor_filter="none", **kw)
+        assert a.sensor_filter == "none"
+        np.testing.assert_array_equal(np.asarray(a.sensor), np.asarray(p.sensor))
+    assert gj.Settings().resolved_sensor_filter == "sinc2"
+    assert gj.Settings(settle=0.0).resolved_sensor_filter == "none"
+    assert gj.Settings(settle=0.0, sensor_filter="none").resolved_sensor_filter == "none"

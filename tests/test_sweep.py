@@ -120,35 +120,41 @@ def test_dask_local_cluster_equals_local(thesis, tmp_path):
 
 
 def test_sweep_reads_its_lines_at_the_settings_sample_rate(thesis):
-    """`Settings.fs`: a sweep point sampled at 200 kHz (1/dt) reads the lines that
-    `simulate(..., fs=2e5)` and `mesh_lines` give; at the default 50 kHz the stage-2 3x
-    line differs (a mesh harmonic folds next to it), except with `Settings.sensor_filter =
-    "sinc2"`, whose sweep reads what `simulate(sensor_filter="sinc2")` gives; a bad rate is
-    named; the default settings keep the key of older stores."""
+    """`Settings.fs`: a sweep point point-sampled at 200 kHz (1/dt) reads the lines that
+    `simulate(..., fs=2e5)` and `mesh_lines` give; point-sampled at the default 50 kHz the
+    stage-2 3x line differs (a mesh harmonic folds next to it), not with the default sensor
+    (`sensor_filter="auto"`, here "sinc2"), whose sweep reads what
+    `simulate(sensor_filter="sinc2")` gives; a bad rate is named; point-sampled settings
+    at the default rate keep the key of older stores, and the default's key is sinc2's."""
     gb, op = thesis
-    fast = Settings(duration=S.duration, settle=S.settle, fs=2e5)
+    fast = Settings(duration=S.duration, settle=S.settle, fs=2e5, sensor_filter="none")
     assert fast.sample_rate == 2e5 and S.sample_rate == pytest.approx(5e4, rel=1e-14)
     ds = sweep(gb, op, points=[{"wear_ratio_1": 0.0}], settings=fast, progress=False)
-    r = gj.simulate(gb, op, duration=S.duration, settle=S.settle, fs=2e5)
+    r = gj.simulate(gb, op, duration=S.duration, settle=S.settle, fs=2e5, sensor_filter="none")
     want = np.asarray(gj.mesh_lines(r).harmonics)
     got = ds.harmonic_amplitude.values[0]
     np.testing.assert_allclose(got, want, rtol=1e-9)
-    slow = np.asarray(gj.mesh_lines(gj.simulate(gb, op, duration=S.duration, settle=S.settle)).harmonics)
+    slow = np.asarray(gj.mesh_lines(gj.simulate(gb, op, duration=S.duration, settle=S.settle,
+                                                sensor_filter="none")).harmonics)
     assert abs(slow[1, 2] / want[1, 2] - 1) > 1e-3
-    # the sinc2 sensor at the default rate: what simulate gives, and the 200 kHz lines
-    flt = Settings(duration=S.duration, settle=S.settle, sensor_filter="sinc2")
-    got = sweep(gb, op, points=[{"wear_ratio_1": 0.0}], settings=flt, progress=False).harmonic_amplitude.values[0]
+    # the default sensor at the default rate is sinc2's: what simulate gives, and the 200 kHz lines
+    assert S.sensor_filter == "auto" and S.resolved_sensor_filter == "sinc2"
+    got = sweep(gb, op, points=[{"wear_ratio_1": 0.0}], settings=S, progress=False).harmonic_amplitude.values[0]
     r = gj.simulate(gb, op, duration=S.duration, settle=S.settle, sensor_filter="sinc2")
     np.testing.assert_allclose(got, np.asarray(gj.mesh_lines(r).harmonics), rtol=1e-9)
     # the folded line reads as at 200 kHz (1.2e-4 apart here; point sampling: over 1e-3, above)
     assert abs(got[1, 2] / want[1, 2] - 1) < 5e-4
     with pytest.raises(ValueError, match="Settings.fs = -1.0 Hz is not allowed: it must be a finite number > 0"):
         Settings(fs=-1.0)
-    # a store made before these settings existed resumes: at their defaults they are not in the key
+    # a store made before these settings existed (point samples at the default rate) resumes:
+    # then they are not in the key; the default ("auto", resolved to sinc2) has sinc2's key
     from gearjax.workflows.sweep import _runner_key
-    assert _runner_key(gb, op, ["wear_ratio_1"], S, 4) != _runner_key(gb, op, ["wear_ratio_1"], flt, 4)
+    point = dataclasses.replace(S, sensor_filter="none")
+    flt = dataclasses.replace(S, sensor_filter="sinc2")
+    key = {k: _runner_key(gb, op, ["wear_ratio_1"], x, 4) for k, x in (("auto", S), ("none", point), ("sinc2", flt))}
+    assert key["auto"] == key["sinc2"] != key["none"]
     legacy = {k: v for k, v in dataclasses.asdict(S).items() if k not in ("fs", "sensor_filter")}
-    assert _runner_key(gb, op, ["wear_ratio_1"], S, 4) == _legacy_key(gb, op, ["wear_ratio_1"], legacy, 4)
+    assert key["none"] == _legacy_key(gb, op, ["wear_ratio_1"], legacy, 4)
 
 
 def _legacy_key(gearbox, op, names, s, chunk):

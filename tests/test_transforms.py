@@ -126,8 +126,9 @@ def test_sinc2_sensor_under_grad_and_vmap(thesis):
     assert abs(float(batched[1] / batched[0]) - 1) > 1e-3  # wear changes the line
 
 
-@pytest.mark.parametrize("kw", [dict(duration=0.004, settle=0.0021, dt=5e-6),  # fs = 1/(4 dt), settle off the grid
-                                dict(duration=0.0041, settle=0.0013, dt=4.3e-6, fs=13000.0),  # samples between steps
+@pytest.mark.parametrize("kw", [dict(duration=0.004, settle=0.0021, dt=5e-6, sensor_filter="none"),  # settle off the grid
+                                dict(duration=0.0041, settle=0.0013, dt=4.3e-6, fs=13000.0,  # samples between steps
+                                     sensor_filter="none"),
                                 dict(duration=0.004, settle=0.0021, dt=5e-6, sensor_filter="sinc2")])
 def test_simulate_in_pieces_equals_one_run(thesis, kw):
     """`simulate(progress=True)` runs in pieces (one call each, for a progress bar without
@@ -140,7 +141,7 @@ def test_simulate_in_pieces_equals_one_run(thesis, kw):
     fs = kw.get("fs", 1.0 / (4.0 * kw["dt"]))
     n_out = int(round(kw["duration"] * fs))
     pieces = S._simulate_pieces(gb, op, jnp.zeros(37), n_out=n_out, fs=fs, settle=kw["settle"], dt=kw["dt"],
-                                init="loaded", form="fused", sensor_filter=kw.get("sensor_filter", "none"), pieces=25)
+                                init="loaded", form="fused", sensor_filter=one.sensor_filter, pieces=25)
     assert int(pieces.status) == 0 and pieces.sensor.shape == one.sensor.shape
     np.testing.assert_array_equal(np.asarray(pieces.t), np.asarray(one.t))
     np.testing.assert_allclose(np.asarray(pieces.q), np.asarray(one.q), rtol=0, atol=1e-15)

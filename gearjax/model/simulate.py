@@ -122,13 +122,13 @@ def invalid_input(gearbox, op):
 class Settings:
     """How a sweep point or a calibration evaluation is simulated and read: `settle` +
     `duration` seconds at step `dt`, sampled at `fs` (defaults 0.05 s + 0.1 s at 5 us,
-    `fs` None: 1/(4 dt) = 50 kHz; on the thesis gearbox they read the 1x-3x harmonics
-    within 0.25 % of a long run except the stage-2 3x line, 13 % off from a folded mesh
-    harmonic: docs/model/numerics.md, "Sampling and aliasing"; `fs = 1/dt` reads it without
-    the fold, for a quarter more work per step and four times the samples held per point;
-    `sensor_filter="sinc2"` reads it at the default rate within 1e-4 at no extra cost,
-    `simulate`), the mesh `harmonics` 1..H and sideband orders 1..`sidebands` a sweep
-    records (a calibration reads the lines its targets name)."""
+    `fs` None: 1/(4 dt) = 50 kHz), the `sensor_filter` (default "auto", which is "sinc2"
+    wherever `settle` >= 5/fs, as at the defaults; `simulate`), the mesh `harmonics` 1..H
+    and sideband orders 1..`sidebands` a sweep records (a calibration reads the lines its
+    targets name). At the defaults the sinc2 sensor reads the 1x-3x harmonics of the thesis
+    gearbox within 7.7e-5 of a converged run; point samples (`sensor_filter="none"`) read
+    the stage-2 3x line 13.7 % off, from a folded mesh harmonic (docs/model/numerics.md,
+    "Sampling and aliasing")."""
 
     duration: float = 0.1
     settle: float = 0.05
@@ -136,7 +136,7 @@ class Settings:
     harmonics: int = 3
     sidebands: int = 1
     fs: float | None = None
-    sensor_filter: str = "none"
+    sensor_filter: str = "auto"
 
     def __post_init__(self):  # checked when made, before a sweep or a fit starts
         _check_times(self.duration, self.settle, self.dt, "Settings.")
@@ -152,6 +152,12 @@ class Settings:
     def sample_rate(self) -> float:
         """The rate the lines are read at (Hz): `fs`, or 1/(4 dt) where it is None."""
         return 1.0 / (4.0 * self.dt) if self.fs is None else float(self.fs)
+
+    @property
+    def resolved_sensor_filter(self) -> str:
+        """The sensor filter the runs use: `sensor_filter`, with "auto" resolved
+        (`resolve_sensor_filter`)."""
+        return resolve_sensor_filter(self.sensor_filter, self.settle, self.sample_rate)
 
 
 class SimulationError(RuntimeError):
@@ -169,7 +175,8 @@ class Response(eqx.Module):
     `shaft_angle` (N, 6) absolute angles of the rotating bodies (rad),
     `sensor` (N,) the sensor signal (m/s^2 times the sensor gain), `fs` sample rate (Hz),
     `mesh_frequency` (2,) and `shaft_frequency` (3,) nominal frequencies (Hz: input,
-    intermediate, output shaft), `status` a `Status` code (0 ok, 1 diverged, 2 max_steps).
+    intermediate, output shaft), `status` a `Status` code (0 ok, 1 diverged, 2 max_steps),
+    `sensor_filter` how the accelerations were sampled ("none" or "sinc2", "auto" resolved).
     """
 
     t: jnp.ndarray
@@ -182,6 +189,7 @@ class Response(eqx.Module):
     shaft_frequency: jnp.ndarray
     status: jnp.ndarray
     fs: float = eqx.field(static=True)
+    sensor_filter: str = eqx.field(static=True, default="none")
     dof_names: tuple = eqx.field(static=True, default=DOF_NAMES)
     translation_names: tuple = eqx.field(static=True, default=TRANSLATION_NAMES)
 
@@ -203,7 +211,7 @@ def frequencies(gearbox: Gearbox, speed):
     return jnp.stack([s1.z_p * fr1, s2.z_p * fr2]), jnp.stack([fr1, fr2, fr3])
 
 
-SENSOR_FILTERS = ("none", "sinc2")
+SENSOR_FILTERS = ("auto", "none", "sinc2")
 SINC2_TAPS = 9  # taps of the pass-band compensation of `sensor_filter="sinc2"`
 SINC2_BAND = 0.2  # its band, a share of fs
 
@@ -252,34 +260,49 @@ def _check_options(duration, settle, dt, fs, solver, max_steps, sensor_filter="n
 
 def _check_sensor_filter(sensor_filter, settle, fs, prefix=""):
     if sensor_filter not in SENSOR_FILTERS:
-        raise ValueError(f"{prefix}sensor_filter = {sensor_filter!r} is not known: 'none' (point samples) or 'sinc2' "
-                         "(the triangular mean of the acceleration over +-1/fs, flattened; docs/model/numerics.md, "
-                         "\"Sampling and aliasing\")")
+        raise ValueError(f"{prefix}sensor_filter = {sensor_filter!r} is not known: 'auto' (default: 'sinc2' where settle "
+                         "allows), 'none' (point samples) or 'sinc2' (the triangular mean of the acceleration over "
+                         "+-1/fs, flattened; docs/model/numerics.md, \"Sampling and aliasing\")")
+    if sensor_filter == "auto":
+        return
     need = _filter_margin(sensor_filter) / fs
     if settle < need - 1e-12:
         raise ValueError(f"{prefix}settle = {settle} s is too short for {prefix}sensor_filter = {sensor_filter!r}: it "
                          f"reads {_filter_margin(sensor_filter)} samples before the record, so settle >= {need:.6g} s "
-                         f"at fs = {fs:.6g} Hz")
+                         f"at fs = {fs:.6g} Hz (or sensor_filter = 'none', point samples)")
+
+
+def resolve_sensor_filter(sensor_filter: str, settle: float, fs: float) -> str:
+    """The sensor filter a run uses: "auto" is "sinc2" where the settling time holds the
+    samples it reads before the record (`settle` >= 5/fs, 0.1 ms at 50 kHz) and "none"
+    (point samples) where it does not, such as a run read from t = 0; "none" and "sinc2"
+    are themselves. **Raises** `ValueError` for an unknown name."""
+    _check_sensor_filter(sensor_filter, settle, fs)
+    if sensor_filter != "auto":
+        return sensor_filter
+    return "sinc2" if settle >= _filter_margin("sinc2") / fs - 1e-12 else "none"
 
 
 def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, settle: float = 0.3,
              dt: float = 5e-6, fs: float | None = None, solver: str = "rk4", adaptive: bool = False,
              rtol: float = 1e-6, atol: float = 1e-9, max_steps: int | None = None,
              friction=None, y0_offset=None, throw: bool = True, progress: bool = False, init: str = "loaded",
-             adjoint: str = "auto", form: str = "auto", sensor_filter: str = "none") -> Response:
+             adjoint: str = "auto", form: str = "auto", sensor_filter: str = "auto") -> Response:
     """Simulate the gearbox at an operating point and return a `Response`.
 
     Starts at the steady speed from the static equilibrium under the mean load (mean
     mesh stiffness), integrates `settle + duration` seconds and samples the last
-    `duration` seconds at `fs` (Hz, default `1/(4 dt)`, i.e. 50 kHz at dt = 5 us). With
-    `sensor_filter="none"` (default) the accelerations and the sensor signal are point
-    samples with no anti-aliasing filter, so mesh harmonics above `fs / 2` fold onto the
-    band. `sensor_filter="sinc2"` samples instead the mean of the acceleration over +-1/fs
-    about each instant with triangular weights, which is the second difference of the
-    displacements times fs^2 (exact, and no vector-field evaluation per sample),
-    then flattens its sinc^2 response with a 9-tap FIR (`sinc2_compensation`, flat to
-    4e-6 up to fs/5); what would fold below fs/10 is 38 dB down or more (63 dB below
-    fs/40). It needs `settle` >= 5/fs. Alternatively take `fs = 1 / dt` and
+    `duration` seconds at `fs` (Hz, default `1/(4 dt)`, i.e. 50 kHz at dt = 5 us).
+    `sensor_filter="sinc2"` samples the accelerations and the sensor signal as the mean of
+    the acceleration over +-1/fs about each instant with triangular weights, which is the
+    second difference of the displacements times fs^2 (exact, and no vector-field
+    evaluation per sample), then flattens its sinc^2 response with a 9-tap FIR
+    (`sinc2_compensation`, flat to 4e-6 up to fs/5); what would fold below fs/10 is 38 dB
+    down or more (63 dB below fs/40). It needs `settle` >= 5/fs. `sensor_filter="none"`
+    takes point samples with no anti-aliasing filter, so mesh harmonics above `fs / 2` fold
+    onto the band (at the defaults the thesis gearbox's stage-2 3x line reads 13.7 % off).
+    "auto" (default) is "sinc2" where `settle` >= 5/fs and "none" where not (a run read
+    from t = 0); `Response.sensor_filter` says which. Alternatively take `fs = 1 / dt` and
     `gj.decimate(response.sensor, 1 / dt, 4)` (100 dB, four times the samples held).
     docs/model/numerics.md, "Sampling and aliasing", has the measurements.
     `init="loaded"` (default) includes the mean friction loads in that equilibrium and
@@ -322,6 +345,7 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     V.positive("dt", dt, "s")  # before the default fs divides by it
     fs = 1.0 / (4.0 * dt) if fs is None else fs
     _check_options(duration, settle, dt, fs, solver, max_steps, sensor_filter)
+    sensor_filter = resolve_sensor_filter(sensor_filter, settle, fs)
     if adaptive and solver == "rk4":
         raise ValueError("solver = 'rk4' has no error estimate; for adaptive stepping choose 'tsit5', 'dopri5', 'dopri8' or 'kvaerno5'")
     if V.is_concrete(op.speed, op.load_torque, op.oil_temperature):
@@ -519,7 +543,7 @@ def _finish(gearbox, op, model, ts, ys, max_steps_hit, failed, *, dt, fs, solver
     angle = model.omega_nom[None, :] * ts[:, None] + q[:, :6]
     f_mesh, f_shaft = frequencies(gearbox, op.speed)
     return Response(t=jnp.asarray(ts), q=q, v=v, acceleration=acc, shaft_angle=angle, sensor=sensor,
-                    mesh_frequency=f_mesh, shaft_frequency=f_shaft, status=status, fs=fs)
+                    mesh_frequency=f_mesh, shaft_frequency=f_shaft, status=status, fs=fs, sensor_filter=sensor_filter)
 
 
 # The same run in pieces, for a progress bar without host callbacks: `simulate(progress=True)`

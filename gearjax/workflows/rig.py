@@ -627,8 +627,9 @@ def _lines_impl(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names
     cb = jnp.stack([b.damping for b in gb.bearings]).reshape(12)
 
     def one(op):
+        # the bearing forces read the states; the sensor filter would only add samples
         r = simulate(gb, op, duration=duration, settle=settle, dt=dt, fs=fs, adjoint="forward", throw=False,
-                     form="fused")
+                     form="fused", sensor_filter="none")
         F = r.q[:, 6:] * kb + r.v[:, 6:] * cb  # (n, 12) bearing forces on the bodies
         x = F @ Wc.T  # (n, C)
         fm, fsh = r.mesh_frequency, r.shaft_frequency

@@ -306,8 +306,9 @@ def _runner_key(gearbox, op, names, settings, chunk: int) -> str:
         h.update(np.asarray(leaf, dtype=float).tobytes())
     h.update(str(jax.tree_util.tree_structure((gearbox, op))).encode())
     s = dataclasses.asdict(settings)
-    for k, default in (("fs", None), ("sensor_filter", "none")):  # at their defaults: the key a store had
-        if s[k] == default:  # before these settings existed, so it resumes
+    s["sensor_filter"] = settings.resolved_sensor_filter  # "auto" and what it resolves to run the same
+    for k, default in (("fs", None), ("sensor_filter", "none")):  # the key a store had before these
+        if s[k] == default:  # settings existed (fs None, point samples), so such a store resumes
             del s[k]
     h.update(json.dumps([list(names), s, chunk]).encode())
     return h.hexdigest()[:16]
