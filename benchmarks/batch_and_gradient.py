@@ -112,13 +112,13 @@ def gradient_cost(gb, op, seconds, settle):
             "max_rel_diff_jacfwd_vs_grad": float(np.max(np.abs(np.asarray(gf) / np.asarray(g) - 1)))}
 
 
-def harmonics_time(gb, op, tol=0.01, fs=None):
+def harmonics_time(gb, op, tol=0.01, fs=None, sensor_filter="none"):
     """Shortest (settle, duration) whose 1x-3x harmonics of both stages are within `tol`
     of a 0.6 s + 1 s run, and its wall time after compile; sampled at `fs` (Hz, default
-    `simulate`'s 50 kHz)."""
+    `simulate`'s 50 kHz) through `sensor_filter` (point samples unless said)."""
     def lines(settle, duration):
         return np.asarray(gj.mesh_lines(gj.simulate(gb, op, duration=duration, settle=settle, fs=fs,
-                                                         sensor_filter="none")).harmonics)
+                                                         sensor_filter=sensor_filter)).harmonics)
 
     ref = lines(0.6, 1.0)
     grid = []
@@ -128,7 +128,7 @@ def harmonics_time(gb, op, tol=0.01, fs=None):
             grid.append({"settle_s": settle, "duration_s": duration, "max_rel_error": err})
     ok = [g for g in grid if g["max_rel_error"] <= tol]
     best = min(ok, key=lambda g: g["settle_s"] + g["duration_s"]) if ok else None
-    out = {"tolerance": tol, "fs": fs or 50_000.0, "grid": grid, "best": best}
+    out = {"tolerance": tol, "fs": fs or 50_000.0, "sensor_filter": sensor_filter, "grid": grid, "best": best}
     if best is not None:
         lines(best["settle_s"], best["duration_s"])  # compiled
         t0 = time.perf_counter()
@@ -171,6 +171,7 @@ def main(argv=None):
     ap.add_argument("--skip-batch", action="store_true", help="leave out the vmap batch scaling")
     ap.add_argument("--skip-gradient", action="store_true")
     ap.add_argument("--seconds", type=float, default=1.0)
+    ap.add_argument("--harmonics-only", action="store_true", help="only the time to converged mesh harmonics")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     gb, op = gj.load_gearbox()
@@ -178,16 +179,19 @@ def main(argv=None):
            "devices": [str(d) for d in jax.devices()], "cpu_cores": sorted(os.sched_getaffinity(0))}
     print(f"running on CPU cores {out['cpu_cores']}")
     sizes, steps = ((1, 2), 20) if a.quick else ((1, 8, 32, 128), 2000)
+    if a.harmonics_only:
+        a.skip_batch = a.skip_gradient = True
     if not a.skip_batch:
         out["batch"] = batch_scaling(gb, op, sizes, steps, "fused") + batch_scaling(gb, op, sizes, steps, "by_stage")
         print(f"{'batch':>6s} {'form':>9s} {'us per trajectory-step':>24s} {'first call (s)':>15s}")
         for r in out["batch"]:
             print(f"{r['batch']:6d} {r['form']:>9s} {r['us_per_trajectory_step']:24.2f} {r['first_call_s']:15.1f}")
-    out["ops"] = op_count(gb, op)
-    o = out["ops"]
-    print(f"vector field: {o['flops']:.0f} flops + {o['transcendentals']:.0f} transcendentals per evaluation; "
-          f"at {o['flop_rate'] / 1e9:.2f} Gflop/s and {o['transcendental_rate'] / 1e9:.3f} G transcendentals/s "
-          f"the floor is {o['floor_us_per_eval']:.2f} us per evaluation, {4 * o['floor_us_per_eval']:.2f} us per RK4 step")
+    if not a.harmonics_only:
+        out["ops"] = o = op_count(gb, op)
+        print(f"vector field: {o['flops']:.0f} flops + {o['transcendentals']:.0f} transcendentals per evaluation; "
+              f"at {o['flop_rate'] / 1e9:.2f} Gflop/s and {o['transcendental_rate'] / 1e9:.3f} G transcendentals/s "
+              f"the floor is {o['floor_us_per_eval']:.2f} us per evaluation, {4 * o['floor_us_per_eval']:.2f} us per RK4 "
+              "step")
     if not a.skip_gradient:
         seconds, settle = (0.002, 0.0) if a.quick else (a.seconds, 0.3)
         out["gradient"] = gradient_cost(gb, op, seconds, settle)
@@ -203,10 +207,11 @@ def main(argv=None):
     if not a.quick:
         # at the default 50 kHz and at the 5 us step's own 200 kHz, where no mesh harmonic
         # folds onto the band (benchmarks/README.md, "Aliasing")
-        for key, fs in (("harmonics", None), ("harmonics_200khz", 200_000.0)):
-            out[key] = h = harmonics_time(gb, op, fs=fs)
+        for key, fs, flt in (("harmonics", None, "none"), ("harmonics_200khz", 200_000.0, "none"),
+                             ("harmonics_sinc2", None, "sinc2")):
+            out[key] = h = harmonics_time(gb, op, fs=fs, sensor_filter=flt)
             if h["best"] is not None:
-                print(f"mesh harmonics at {h['fs'] / 1e3:g} kHz within {100 * h['tolerance']:g} % of a long run: settle "
+                print(f"mesh harmonics at {h['fs'] / 1e3:g} kHz ({flt}) within {100 * h['tolerance']:g} % of a long run: settle "
                       f"{h['best']['settle_s']:g} s + {h['best']['duration_s']:g} s analysed, "
                       f"{h['after_compile_s']:.2f} s after compile (defaults 0.3 + 1 s: "
                       f"{h['default_after_compile_s']:.2f} s)")

@@ -3,7 +3,8 @@ and second run against one empty compilation-cache folder, a third at another sp
 load against the same folder, and two runs with the cache off (`--no-compile-cache`),
 interleaved.
 
-    python benchmarks/cli_startup.py [--rounds 2] [--duration 1.0] [--settle 0.3] [--quick] [--json OUT]
+    python benchmarks/cli_startup.py [--rounds 2] [--duration 1.0] [--settle 0.3] [--sensor-filter F] [--quick]
+        [--json OUT]
 
 Each run is a new interpreter (`python -m gearjax.cli simulate ...`, progress bar on, as a
 user runs it); a round makes a new cache folder, so its first run traces and compiles and its second
@@ -38,12 +39,16 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--settle", type=float, default=0.3)
+    ap.add_argument("--sensor-filter", choices=("auto", "none", "sinc2"), default=None,
+                    help="passed to gearjax simulate (default: not passed, the command's default)")
     ap.add_argument("--quick", action="store_true", help="one round of a 0.01 s run, cache on only (smoke test)")
     ap.add_argument("--json", help="write the results to this file")
     a = ap.parse_args(argv)
     if a.quick:
         a.rounds, a.duration, a.settle = 1, 0.01, 0.0
     sim = ["simulate", "--duration", str(a.duration), "--settle", str(a.settle)]
+    if a.sensor_filter is not None:
+        sim += ["--sensor-filter", a.sensor_filter]
     other = ["--speed-rpm", "1000", "--load-nm", "200"]
     rows = {"cached first": [], "cached second": [], "cached, other point": [], "no cache first": [],
             "no cache second": []}
@@ -67,7 +72,8 @@ def main(argv=None):
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"machine": platform.machine(), "cpus": os.cpu_count(), "duration": a.duration,
-                       "settle": a.settle, "runs_s": rows, "second_over_first": ratio}, f, indent=2)
+                       "settle": a.settle, "sensor_filter": a.sensor_filter or "default", "runs_s": rows,
+                       "second_over_first": ratio}, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -121,7 +121,8 @@ def main(argv=None) -> dict:
         out["fit"] = {"values_um": got.tolist(), "error_um": err.tolist(), "rms_error_um": float(np.sqrt(np.mean(err**2))),
                       "rms_truth_um": float(np.sqrt(np.mean((want - want.mean()) ** 2))), "loss": res.loss,
                       "iterations": res.iterations, "seconds": time.perf_counter() - t1, "message": res.message,
-                      "std_errors_um": [res.std_errors[n] for n in names]}
+                      "std_errors_um": [res.std_errors[n] for n in names],
+                      "loss_at_truth": float(pf.loss(theta))}  # its prior term: the targets are the truth's
     Path(args.out).mkdir(parents=True, exist_ok=True)
     name = "pitch_identifiability" + ("" if args.scale == 1.0 else f"_x{args.scale:g}")
     (Path(args.out) / f"{name}.json").write_text(json.dumps(out, indent=1))
@@ -147,8 +148,9 @@ def main(argv=None) -> dict:
               f"up to {out['shift_one_tooth_db']['max_abs']:.3g} dB (RMS {out['shift_one_tooth_db']['rms']:.3g} dB)."]
     if "fit" in out:
         f = out["fit"]
-        lines += ["", f"Fit from zero with the grade-6 priors: {f['iterations']} iterations, loss {f['loss']:.3g}, "
-                  f"{f['seconds']:.0f} s. Deviations about their mean against the truth (um):", "",
+        lines += ["", f"Fit from zero with the grade-6 priors: {f['iterations']} iterations, loss {f['loss']:.3g} "
+                  f"(the truth's: {f['loss_at_truth']:.3g}), {f['seconds']:.0f} s. Deviations about their mean against "
+                  "the truth (um):", "",
                   "| tooth | truth | fitted | standard error |", "|---|---|---|---|"]
         want = np.asarray(out["truth_um"])
         got = np.asarray(f["values_um"])

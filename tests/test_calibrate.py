@@ -47,10 +47,10 @@ def synthetic(thesis):
 @pytest.mark.slow
 def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     """The acceptance case: 1x-3x harmonics and +-1 sidebands of both stages at two speeds,
-    3 % noise, from the default gearbox. Measured: damping 0.0681 (truth 0.065), stiffness
-    1.060 / 0.963 (1.06 / 0.95), wear 3.109 % (3 %), loss 0.673 (the truth's 1.886), 10
-    Levenberg-Marquardt iterations in all (damping held first, `fit`'s `hold_first`), 64 s
-    on the 2-core machine (warm compilation cache).
+    3 % noise, from the default gearbox. Measured: damping 0.0683 (truth 0.065), stiffness
+    1.060 / 0.963 (1.06 / 0.95), wear 3.113 % (3 %), loss 0.674 (the truth's 1.886), 9
+    Levenberg-Marquardt iterations in all (damping held first, `fit`'s `hold_first`), the
+    fit 39 s on the 2-core machine (warm compilation cache).
 
     For a uniformly worn gearbox the model's +-f_r lines are mostly Hann leakage of the
     harmonics (no tooth-to-tooth variation): all 24 sideband targets lie below twice the

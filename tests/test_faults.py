@@ -358,7 +358,7 @@ def test_wear_trends(thesis, wear_lines):
     assert np.all(np.diff(k[0]) < 0) and np.all(np.diff(k[1]) > 0)  # the analytic excitation
     assert np.all(np.diff(h[:, 0, 2]) > 0), h[:, 0, 2]  # 3x f_m1 rises monotonically (0.17 -> 3.6 m/s^2)
     assert np.all(np.diff(h[:, 0, 1]) < 0), h[:, 0, 1]  # 2x f_m1 falls monotonically, as its excitation
-    assert np.max(np.abs(h[:, 1] / h[0, 1] - 1)) < 0.01  # stage 2 (unworn) is unchanged: measured 0.77 %
+    assert np.max(np.abs(h[:, 1] / h[0, 1] - 1)) < 0.01  # stage 2 (unworn) is unchanged: measured 0.30 %
     assert np.all(s[:, 0] < 1e-3 * h[:, 0, :1, None])  # no sidebands from uniform wear
 
 
@@ -372,7 +372,7 @@ def test_breakage_trends(thesis, mode):
     gb, op = thesis
     h, s = _sweep_lines(with_breakage(gb, ToothBreakage(0.0, mode), 1), op, "breakage_severity_1", [0.0, 0.2, 0.4])
     s = s[..., 0, :]
-    # every stage-1 sideband, 1x-3x, lower and upper; measured 100x to 9700x over all modes and friction models
+    # every stage-1 sideband, 1x-3x, lower and upper; measured 100x to 30 000x over all modes and friction models
     assert np.all(s[1:, 0] > 10 * s[0, 0]), s[:, 0] / s[0, 0]
     assert np.max(np.abs(h[1:, 0] / h[0, 0] - 1)) < 0.15  # measured at most 11.1 % (EHL, triangular, 3x)
     # stage 2 barely sees a stage-1 fault: measured <= 2.6 %, most of it the fault's shaft-order

@@ -95,7 +95,7 @@ def test_cli_simulate_json(capsys):
     assert rep["operating_point"] == {"speed_rpm": pytest.approx(1485.0), "load_nm": 316.0, "oil_temp_c": pytest.approx(60.0)}
     assert rep["mesh_frequency_hz"][0] == pytest.approx(1435.5)
     assert rep["shaft_frequency_hz"][0] == pytest.approx(24.75)
-    assert rep["units"] == "m/s^2"
+    assert rep["units"] == "m/s^2" and rep["sensor_filter"] == "sinc2"  # the default, "auto", resolved
     for st in ("stage1", "stage2"):
         assert set(rep["harmonics"][st]) == {"1", "2", "3"}
         assert all(np.isfinite(v) and v > 0 for v in rep["harmonics"][st].values())

@@ -300,7 +300,8 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     (`sinc2_compensation`, flat to 4e-6 up to fs/5); what would fold below fs/10 is 38 dB
     down or more (63 dB below fs/40). It needs `settle` >= 5/fs. `sensor_filter="none"`
     takes point samples with no anti-aliasing filter, so mesh harmonics above `fs / 2` fold
-    onto the band (at the defaults the thesis gearbox's stage-2 3x line reads 13.7 % off).
+    onto the band (the thesis gearbox's stage-2 3x line, read at 50 kHz from 0.05 s + 0.1 s,
+    13.7 % off).
     "auto" (default) is "sinc2" where `settle` >= 5/fs and "none" where not (a run read
     from t = 0); `Response.sensor_filter` says which. Alternatively take `fs = 1 / dt` and
     `gj.decimate(response.sensor, 1 / dt, 4)` (100 dB, four times the samples held).

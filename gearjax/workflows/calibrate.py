@@ -19,9 +19,9 @@ leakage envelope of that measured harmonic at the model's analysis window
 (`spectrum.hann_sidelobe(k f_r * duration)`): the model's line estimator cannot resolve a
 weaker sideband. This matters: the +-f_r sidebands of a healthy or uniformly worn
 gearbox with exact gears (no manufacturing errors) are exactly such leakage (measured at 1485 rpm and the default 0.1 s
-window: 0.96-1.05 times the envelope for stage 1 and 0.16-0.25 times it for stage 2;
+window: 0.99-1.04 times the envelope for stage 1 and 0.17 times it for stage 2;
 at 1200 rpm the stage-1 sidebands sit near a Hann null at 2.0 bins), and fitting
-them as values puts the optimiser into a wrong minimum (loss 1954 against 10.8 at the truth
+them as values puts the optimiser into a wrong minimum (point-sampled: loss 1954 against 10.8 at the truth
 in the synthetic case of tests/test_calibrate.py).
 
 The result carries the fitted values, standard errors and correlations from the
@@ -353,13 +353,13 @@ def fit(problem: Problem, method: str = "lm", max_iter: int = 30, tol: float = 1
     rpm for the thesis gearbox, measured with `jax.jacfwd`), and a line on a resonance makes
     the loss multimodal in damping and stiffness together. Measured on the synthetic case
     of tests/test_calibrate.py (1485 and 3590 rpm, 3x f_m1, 10.4 kHz, near the 10.5 kHz
-    stage-1 mesh mode): held first, the fit reaches loss 0.673 (the truth gives 1.886) in 10
-    iterations; all four at once reach the same minimum in 6. With the gearbox file's
-    first-guess low-frequency values (a 15.4 Hz first mode instead of 84.7 Hz) all four at
-    once stopped at loss 536 (damping 0.015, the wear stuck at 1.1 %; four starts: 529-545)
-    where the held fit reached the truth: whether the joint fit is trapped depends on the
-    gearbox, and holding damping first costs a few iterations. Pass `hold_first=()` for a
-    single stage."""
+    stage-1 mesh mode): held first, the fit reaches loss 0.674 (the truth gives 1.886) in 9
+    iterations; all four at once reach the same minimum in 4. With the gearbox file's
+    first-guess low-frequency values (a 15.4 Hz first mode instead of 84.7 Hz; measured with
+    point samples, `sensor_filter="none"`) all four at once stopped at loss 536 (damping
+    0.015, the wear stuck at 1.1 %; four starts: 529-545) where the held fit reached the
+    truth: whether the joint fit is trapped depends on the gearbox, and holding damping
+    first costs a few iterations. Pass `hold_first=()` for a single stage."""
     if method not in ("lm", "adam", "lbfgs"):
         raise ValueError(f"method = {method!r} is not known: 'lm', 'adam' or 'lbfgs'")
     if not (isinstance(starts, int) and starts >= 1):
