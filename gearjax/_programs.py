@@ -38,7 +38,8 @@ class _Uncacheable(Exception):
 @functools.lru_cache(maxsize=1)
 def _environment() -> str:
     """What fixes every trace besides the arguments: gearjax's source and the libraries."""
-    import diffrax
+    from importlib.metadata import version  # diffrax's without importing it (0.3 s)
+
     import equinox
     import equinox._errors as eqx_errors
     import jax
@@ -54,7 +55,7 @@ def _environment() -> str:
                 h.update(os.path.relpath(path, root).encode())
                 with open(path, "rb") as f:
                     h.update(f.read())
-    parts = (jax.__version__, jaxlib.__version__, diffrax.__version__, equinox.__version__,
+    parts = (jax.__version__, jaxlib.__version__, version("diffrax"), equinox.__version__,
              getattr(eqx_errors, "EQX_ON_ERROR", "?"), str(jax.config.jax_enable_x64),
              jax.default_backend(), sys.version)
     h.update(repr(parts).encode())

@@ -103,7 +103,7 @@ def cmd_simulate(args):
 
     import equinox as eqx
     import jax
-    import jax.numpy as jnp
+    import numpy as np
 
     from .model.dynamics import friction_model
     from .model.faults import gearbox_sideband_shafts
@@ -121,7 +121,8 @@ def cmd_simulate(args):
     # every float of the gearbox and the operating point as an array: a Python float is a
     # static value of the compiled programs, so each speed, load or stiffness would trace
     # and compile them again; as arrays, one program serves every value of the same shapes
-    gb, op = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float) if isinstance(x, float) else x, (gb, op))
+    # (NumPy arrays: an eager JAX conversion would compile a small program)
+    gb, op = jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=float) if isinstance(x, float) else x, (gb, op))
     t0 = time.time()
     print(f"gearjax: simulating {args.settle + args.duration:g} s (settle {args.settle:g} s) at dt = {args.dt:g} s ...",
           file=sys.stderr)

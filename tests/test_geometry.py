@@ -252,3 +252,20 @@ def test_the_gearbox_file_names_the_tool(tmp_path):
     f.write_text(text.replace("addendum_coefficient = 1.135", "addendum_coefficient = 1.135\ntool_addendum_coefficient = 9", 1))
     with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=r"\[stage 1\] tool_addendum_coefficient = 9"):
         gj.load_gearbox(f)
+
+
+def test_concrete_geometry_is_numpy_and_agrees_with_the_traced_path(thesis):
+    """A concrete stage's geometry computes with NumPy (no program per operation); under
+    `jit` the same formulas run in JAX. They agree to rounding: their transcendental
+    functions are not the same to the bit, and L_CD, a difference of lengths several times
+    larger, and what is divided by it carry that to about 1e-15 relative."""
+    from gearjax.model.geometry import stage_geometry
+
+    gb, _ = thesis
+    for st in gb.stages:
+        eager = stage_geometry(st)
+        traced = jax.jit(stage_geometry)(st)
+        assert all(isinstance(v, (np.ndarray, np.generic)) for v in eager)
+        for name in eager._fields:
+            e, t = float(getattr(eager, name)), float(getattr(traced, name))
+            assert abs(e - t) <= 1e-14 * abs(t), (name, e, t)

@@ -169,3 +169,28 @@ def test_program_cache_reads_back_without_tracing_and_falls_back(tmp_path, monke
         assert len(list(folder.glob("*.bin"))) == 2
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_concrete_values_compile_no_programs_and_import_no_diffrax():
+    """In a fresh interpreter: importing gearjax loads no diffrax, and building the thesis
+    gearbox, a Welch spectrum and a time synchronous average of a NumPy signal compile no
+    JAX program (they compute with NumPy; each eager JAX operation would be a program). The
+    listener does see the program of one eager JAX operation afterwards, so the count can
+    fail."""
+    code = ("import sys, jax, numpy as np, gearjax as gj\n"
+            "assert 'diffrax' not in sys.modules, 'import gearjax loaded diffrax'\n"
+            "events = []\n"
+            "jax.monitoring.register_event_duration_secs_listener(\n"
+            "    lambda name, secs, **kw: events.append(name) if name.endswith('backend_compile_duration') else None)\n"
+            "gb, op = gj.load_gearbox()\n"
+            "x = np.sin(2 * np.pi * 1000 * np.arange(8192) / 50e3)\n"
+            "f, a = gj.welch_spectrum(x, 50e3, nperseg=2048)\n"
+            "s = gj.tsa(x, np.linspace(0.0, 20 * np.pi, 8192))\n"
+            "before = len(events)\n"
+            "jax.numpy.sin(jax.numpy.ones(3)).block_until_ready()\n"
+            "import json; print(json.dumps([before, len(events), 'diffrax' in sys.modules]))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    before, after, diffrax_loaded = json.loads(r.stdout.strip().splitlines()[-1])
+    assert before == 0 and after >= 1
+    assert not diffrax_loaded

@@ -451,8 +451,8 @@ def spectrum_analysis(rec, channel, teeth, order_ratio, harmonics: int = 3, shaf
         lines = order_lines(x[a:b], angle, teeth * ratio, ratio, hs, (1,), revs_per_segment=revs_per_segment)
         o, amp = order_spectrum(x[a:b], angle, revs_per_segment=revs_per_segment)
         f_plot = np.asarray(o) * f0
-        lines = lines._replace(harmonic_frequency=lines.harmonic_frequency * f0,
-                               sideband_frequency=lines.sideband_frequency * f0)
+        lines = lines._replace(harmonic_frequency=np.asarray(lines.harmonic_frequency) * f0,  # NumPy: no eager program
+                               sideband_frequency=np.asarray(lines.sideband_frequency) * f0)
         domain = "angle"
     else:
         if shaft_hz is None:

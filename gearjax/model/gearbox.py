@@ -16,7 +16,7 @@ import numpy as np
 
 from .. import _validation as V
 from .friction import AbstractFrictionModel, Oil, XuKahramanEHL
-from .geometry import check_geometry, stage_geometry
+from .geometry import array_namespace, check_geometry, stage_geometry
 from .stiffness import AbstractMeshStiffness, ContactLineStiffness
 
 DOF_NAMES = (
@@ -145,8 +145,9 @@ class GearStage(eqx.Module):
                 if r is not None:
                     V.positive(f"{name}.{nm}", r, "m")
         self.spur = bool(concrete and float(beta) == 0.0)
-        r_p = z_p * m_n / (2 * jnp.cos(beta))
-        r_g = z_g * m_n / (2 * jnp.cos(beta))
+        xp = array_namespace(m_n, beta)  # NumPy for concrete values: no program per operation
+        r_p = z_p * m_n / (2 * xp.cos(beta))
+        r_g = z_g * m_n / (2 * xp.cos(beta))
         self.inertia_p = 0.5 * mass_p * r_p**2 if inertia_p is None else inertia_p
         self.inertia_g = 0.5 * mass_g * r_g**2 if inertia_g is None else inertia_g
         if concrete:

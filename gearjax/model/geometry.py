@@ -1,18 +1,21 @@
 """Involute helical gear geometry of one stage (docs/model/geometry.md; thesis 5.3, Table 5-1).
 
 All lengths in metres, angles in radians. Functions are pure JAX and differentiable with
-respect to every float parameter of the stage; tooth numbers are static integers.
+respect to every float parameter of the stage; tooth numbers are static integers. Given
+concrete values (no tracer among them, as when a gearbox is built or loaded) they compute
+with NumPy instead, the same formulas: eagerly, each JAX operation would be compiled (or
+read from the compilation cache) on its own, some 30 programs per loaded gearbox.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
-from .._validation import check
+from .._validation import check, is_concrete
 
 Scalar = Float[Array, ""]
 
@@ -49,17 +52,25 @@ class StageGeometry(NamedTuple):
     eps_g: Scalar  # total contact ratio
 
 
+def array_namespace(*xs):
+    """NumPy when every value in `xs` is concrete (no JAX tracer among their leaves), else
+    `jax.numpy`: the functions of this module compute a built gearbox's geometry without
+    compiling a program per operation, and stay traceable and differentiable."""
+    return np if is_concrete(*xs) else jnp
+
+
 def involute(a):
     """inv(a) = tan(a) - a."""
-    return jnp.tan(a) - a
+    return array_namespace(a).tan(a) - a
 
 
 def inverse_involute(value, guess, iterations: int = 12):
     """Solve inv(a) = value by Newton's method from `guess` (fixed iteration count, differentiable)."""
+    xp = array_namespace(value, guess)
     a = guess
     for _ in range(iterations):
         # d inv / da = tan^2(a)
-        a = a - (involute(a) - value) / jnp.tan(a) ** 2
+        a = a - (involute(a) - value) / xp.tan(a) ** 2
     return a
 
 
@@ -73,30 +84,32 @@ def stage_geometry(stage) -> StageGeometry:
     `eps_a = L_CD/p_bt`, `eps_b = b sin(beta)/(pi m_n)`.
     """
     zp, zg = stage.z_p, stage.z_g
+    xp = array_namespace(stage.m_n, stage.alpha_n, stage.beta, stage.b, stage.x_p, stage.x_g, stage.h_a,
+                         stage.r_a_p, stage.r_a_g, stage.tool_addendum)
     mn, an, beta, b = stage.m_n, stage.alpha_n, stage.beta, stage.b
-    alpha_t = jnp.arctan(jnp.tan(an) / jnp.cos(beta))
-    r_p = zp * mn / (2.0 * jnp.cos(beta))
-    r_g = zg * mn / (2.0 * jnp.cos(beta))
-    r_bp = r_p * jnp.cos(alpha_t)
-    r_bg = r_g * jnp.cos(alpha_t)
-    beta_b = jnp.arcsin(jnp.sin(beta) * jnp.cos(an))
-    p_bt = 2.0 * jnp.pi * r_bp / zp
-    inv_wt = involute(alpha_t) + 2.0 * (stage.x_p + stage.x_g) * jnp.tan(an) / (zp + zg)
+    alpha_t = xp.arctan(xp.tan(an) / xp.cos(beta))
+    r_p = zp * mn / (2.0 * xp.cos(beta))
+    r_g = zg * mn / (2.0 * xp.cos(beta))
+    r_bp = r_p * xp.cos(alpha_t)
+    r_bg = r_g * xp.cos(alpha_t)
+    beta_b = xp.arcsin(xp.sin(beta) * xp.cos(an))
+    p_bt = 2.0 * xp.pi * r_bp / zp
+    inv_wt = involute(alpha_t) + 2.0 * (stage.x_p + stage.x_g) * xp.tan(an) / (zp + zg)
     alpha_wt = inverse_involute(inv_wt, alpha_t)
-    a_w = (r_bp + r_bg) / jnp.cos(alpha_wt)
+    a_w = (r_bp + r_bg) / xp.cos(alpha_wt)
     r_ap = r_p + (stage.h_a + stage.x_p) * mn if stage.r_a_p is None else stage.r_a_p
     r_ag = r_g + (stage.h_a + stage.x_g) * mn if stage.r_a_g is None else stage.r_a_g
     r_fp = r_p - (stage.tool_addendum - stage.x_p) * mn
     r_fg = r_g - (stage.tool_addendum - stage.x_g) * mn
-    sp = jnp.sqrt(jnp.maximum(r_ap**2 - r_bp**2, 0.0))
-    sg = jnp.sqrt(jnp.maximum(r_ag**2 - r_bg**2, 0.0))
-    L_AB = (r_bp + r_bg) * jnp.tan(alpha_wt)
+    sp = xp.sqrt(xp.maximum(r_ap**2 - r_bp**2, 0.0))
+    sg = xp.sqrt(xp.maximum(r_ag**2 - r_bg**2, 0.0))
+    L_AB = (r_bp + r_bg) * xp.tan(alpha_wt)
     L_CD = sp + sg - L_AB  # = sp + sg - a_w sin(alpha_wt)
     L_AC = L_AB - sg
-    L_AP = r_bp * jnp.tan(alpha_wt)
+    L_AP = r_bp * xp.tan(alpha_wt)
     L_CP = L_AP - L_AC
     L_PD = L_CD - L_CP
-    B = b * jnp.tan(beta_b)
+    B = b * xp.tan(beta_b)
     eps_a = L_CD / p_bt
     eps_b = B / p_bt
     return StageGeometry(
@@ -112,10 +125,11 @@ def tip_thickness(stage, geom: StageGeometry):
     `s_a = d_a (s_t / d + inv(alpha_t) - inv(alpha_a))`, `s_t = m_n (pi/2 + 2 x tan(alpha_n)) /
     cos(beta)` the transverse thickness on the reference circle, `cos(alpha_a) = r_b / r_a`
     (ISO 21771). A tooth with `s_a <= 0` is pointed: its flanks cross below the tip."""
+    xp = array_namespace(stage.m_n, stage.alpha_n, stage.beta, stage.x_p, stage.x_g, geom)
     out = []
     for r, r_b, r_a, x in ((geom.r_p, geom.r_bp, geom.r_ap, stage.x_p), (geom.r_g, geom.r_bg, geom.r_ag, stage.x_g)):
-        s_t = stage.m_n * (jnp.pi / 2 + 2 * x * jnp.tan(stage.alpha_n)) / jnp.cos(stage.beta)
-        alpha_a = jnp.arccos(jnp.clip(r_b / r_a, -1.0, 1.0))
+        s_t = stage.m_n * (xp.pi / 2 + 2 * x * xp.tan(stage.alpha_n)) / xp.cos(stage.beta)
+        alpha_a = xp.arccos(xp.clip(r_b / r_a, -1.0, 1.0))
         out.append(2 * r_a * (s_t / (2 * r) + involute(geom.alpha_t) - involute(alpha_a)))
     return tuple(out)
 
@@ -143,43 +157,41 @@ def form_roll(stage, geom: StageGeometry):
       where the rounding is an ellipse.
 
     Contact below it (on the fillet) is tip-to-fillet (trochoid) interference."""
-    # one compiled program (a loaded gearbox runs it eagerly, where its ~60 operations would
-    # each be compiled on their own)
-    return _form_roll(stage.alpha_n, stage.beta, stage.m_n, stage.tool_addendum, stage.tool_tip_radius, stage.x_p,
-                      stage.x_g, geom.r_p, geom.r_bp, geom.r_g, geom.r_bg, geom.alpha_t)
+    args = (stage.alpha_n, stage.beta, stage.m_n, stage.tool_addendum, stage.tool_tip_radius, stage.x_p,
+            stage.x_g, geom.r_p, geom.r_bp, geom.r_g, geom.r_bg, geom.alpha_t)
+    return _form_roll(array_namespace(*args), *args)
 
 
-@jax.jit
-def _form_roll(an, beta, mn, tool_addendum, tool_tip_radius, x_p, x_g, r_p, r_bp, r_g, r_bg, at):
+def _form_roll(xp, an, beta, mn, tool_addendum, tool_tip_radius, x_p, x_g, r_p, r_bp, r_g, r_bg, at):
     out = []
     ha0, rho = tool_addendum * mn, tool_tip_radius * mn
-    h_ff = ha0 - rho * (1 - jnp.sin(an))
-    t = jnp.linspace(0.0, 1.0, N_ROUNDING) ** 4
-    psi = an + (jnp.pi / 2 - an) * t  # the rounding's normal angle, flank to tip
+    h_ff = ha0 - rho * (1 - xp.sin(an))
+    t = xp.linspace(0.0, 1.0, N_ROUNDING) ** 4
+    psi = an + (xp.pi / 2 - an) * t  # the rounding's normal angle, flank to tip
     for r, r_b, x in ((r_p, r_bp, x_p), (r_g, r_bg, x_g)):
-        rho_f = r * jnp.sin(at) - (h_ff - x * mn) / jnp.sin(at)
+        rho_f = r * xp.sin(at) - (h_ff - x * mn) / xp.sin(at)
         # rack frame: rolling line y = r (pitch point (0, r)), datum y0 = r + x m_n; the tool
         # tooth centred on x = 0, its right flank and rounding
         y0 = r + x * mn
-        xc = jnp.pi * mn / 4 - h_ff * jnp.tan(an) - rho * jnp.cos(an)
+        xc = xp.pi * mn / 4 - h_ff * xp.tan(an) - rho * xp.cos(an)
         yc = y0 - (ha0 - rho)
-        qx = (xc + rho * jnp.cos(psi)) / jnp.cos(beta)
-        qy = yc - rho * jnp.sin(psi)
-        nx, ny = jnp.cos(psi) * jnp.cos(beta), -jnp.sin(psi)
+        qx = (xc + rho * xp.cos(psi)) / xp.cos(beta)
+        qy = yc - rho * xp.sin(psi)
+        nx, ny = xp.cos(psi) * xp.cos(beta), -xp.sin(psi)
         d = (qy - r) * nx / ny - qx  # rack travel at which the point is generated
         phi = -d / r  # the gear's rotation then
         cx = qx + d
-        px = jnp.cos(phi) * cx + jnp.sin(phi) * qy
-        py = -jnp.sin(phi) * cx + jnp.cos(phi) * qy
-        R = jnp.hypot(px, py)
-        theta = jnp.arctan2(px, py)  # from the tooth space's centre toward the flank
-        s_t = mn * (jnp.pi / 2 + 2 * x * jnp.tan(an)) / jnp.cos(beta)
-        half_space = (jnp.pi * mn / jnp.cos(beta) - s_t) / (2 * r)
-        a_R = jnp.arccos(jnp.clip(r_b / R, -1.0, 1.0))
-        depth = (theta - half_space - involute(a_R) + involute(at)) * R * jnp.cos(a_R)
+        px = xp.cos(phi) * cx + xp.sin(phi) * qy
+        py = -xp.sin(phi) * cx + xp.cos(phi) * qy
+        R = xp.hypot(px, py)
+        theta = xp.arctan2(px, py)  # from the tooth space's centre toward the flank
+        s_t = mn * (xp.pi / 2 + 2 * x * xp.tan(an)) / xp.cos(beta)
+        half_space = (xp.pi * mn / xp.cos(beta) - s_t) / (2 * r)
+        a_R = xp.arccos(xp.clip(r_b / R, -1.0, 1.0))
+        depth = (theta - half_space - involute(a_R) + involute(at)) * R * xp.cos(a_R)
         cut = (R > r_b) & (depth > UNDERCUT_DEPTH)
-        roll = jnp.sqrt(jnp.maximum(R**2 - r_b**2, 0.0))
-        out.append(jnp.maximum(jnp.maximum(rho_f, 0.0), jnp.max(jnp.where(cut, roll, 0.0))))
+        roll = xp.sqrt(xp.maximum(R**2 - r_b**2, 0.0))
+        out.append(xp.maximum(xp.maximum(rho_f, 0.0), xp.max(xp.where(cut, roll, 0.0))))
     return tuple(out)
 
 
@@ -196,13 +208,15 @@ def check_geometry(geom: StageGeometry, n_pairs: int, name: str = "stage", carri
     pointed (`tip_thickness` > 0).
     """
     mm = 1e3
+    xp = array_namespace(geom)
+
     def fmt(x):
         try:
             return f"{float(x):.6g}"
         except Exception:  # traced
             return "<traced>"
     checks = [
-        (~jnp.isfinite(jnp.stack([geom.L_CD, geom.L_AC, geom.eps_a, geom.p_bt])).all(),
+        (~xp.isfinite(xp.stack([geom.L_CD, geom.L_AC, geom.eps_a, geom.p_bt])).all(),
          f"{name}: geometry is not finite (L_CD = {fmt(geom.L_CD * mm)} mm, eps_alpha = {fmt(geom.eps_a)}); check module, helix angle, face width and profile shift for NaN/inf"),
         ((geom.r_ap <= geom.r_bp) | (geom.r_ag <= geom.r_bg),
          f"{name}: tip radius must exceed the base radius (pinion r_a = {fmt(geom.r_ap * mm)} mm vs r_b = {fmt(geom.r_bp * mm)} mm, gear r_a = {fmt(geom.r_ag * mm)} mm vs r_b = {fmt(geom.r_bg * mm)} mm)"),

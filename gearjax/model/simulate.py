@@ -6,9 +6,7 @@ import dataclasses
 import enum
 import functools
 import math
-from typing import ClassVar
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -20,62 +18,18 @@ from .._progress import solver_progress_meter
 from .dynamics import FORMS, N_DOF, N_STATE, build_model, initial_state, max_natural_frequency, static_equilibrium
 from .gearbox import DOF_NAMES, TRANSLATION_NAMES, Gearbox, OperatingPoint
 
-
-class RK4(diffrax.AbstractERK):
-    """Classical 4th-order Runge-Kutta. It has no embedded error estimate (`b_error` is
-    zero), so it is for fixed steps (`ConstantStepSize`) only; dense output by cubic
-    Hermite interpolation.
-
-    Through diffrax's tableau machinery, which runs the four stages in an inner loop;
-    `simulate` uses `RK4Unrolled`, the same method with the stages written out, which is
-    faster. This class is the reference it is tested against."""
-
-    tableau: ClassVar[diffrax.ButcherTableau] = diffrax.ButcherTableau(
-        c=np.array([0.5, 0.5, 1.0]),
-        b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
-        b_error=np.zeros(4),
-        a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
-    )
-    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
-
-    def order(self, terms):
-        return 4
+# the solvers live in `solvers`, which imports diffrax: a process that runs only programs
+# from the program cache (a second `gearjax simulate`) or no simulation at all never loads
+# diffrax and its dependencies (about 0.3 s of import on the 2-core machine)
+SOLVER_NAMES = ("rk4", "tsit5", "dopri5", "dopri8", "kvaerno5")
 
 
-class RK4Unrolled(diffrax.AbstractSolver):
-    """`RK4` with its four stages written out instead of diffrax's tableau loop: the same
-    steps and the same cubic Hermite dense output, up to the order of the rounding
-    (tests/test_dynamics.py: translations within 2.3e-15 and rates within 1.1e-12 of their
-    largest values after 0.05 s). `simulate(solver="rk4")` uses it unless `adjoint="reverse"`:
-    it is faster per step forward and in forward mode, while under `jax.grad` its reverse
-    pass is the slower one (benchmarks/README.md has the measurements)."""
+def __getattr__(name):  # `RK4`, `RK4Unrolled`, `SOLVERS`, from `solvers` on first use
+    if name in ("RK4", "RK4Unrolled", "SOLVERS"):
+        from . import solvers
 
-    term_structure: ClassVar = diffrax.AbstractTerm
-    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
-
-    def order(self, terms):
-        return 4
-
-    def init(self, terms, t0, t1, y0, args):
-        return None
-
-    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
-        h = t1 - t0
-        k1 = terms.vf(t0, y0, args)
-        k2 = terms.vf(t0 + 0.5 * h, y0 + (0.5 * h) * k1, args)
-        k3 = terms.vf(t0 + 0.5 * h, y0 + (0.5 * h) * k2, args)
-        k4 = terms.vf(t1, y0 + h * k3, args)
-        y1 = y0 + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        # first and last stage increments, as diffrax's tableau RK4 hands them to from_k
-        dense_info = dict(y0=y0, y1=y1, k=jnp.stack([h * k1, h * k4]))
-        return y1, None, dense_info, None, diffrax.RESULTS.successful
-
-    def func(self, terms, t0, y0, args):
-        return terms.vf(t0, y0, args)
-
-
-SOLVERS = {"rk4": RK4, "tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8,
-           "kvaerno5": diffrax.Kvaerno5}
+        return getattr(solvers, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 class Status(enum.IntEnum):
     """Outcome of a simulation, `Response.status` (an integer array under `jit` and `vmap`).
     `Status(code).message` says what happened and what to change."""
@@ -254,8 +208,8 @@ def _check_options(duration, settle, dt, fs, solver, max_steps, sensor_filter="n
     V.positive("fs", fs, "Hz")
     if fs * dt > 1.0 + 1e-9:
         raise ValueError(f"fs = {fs} Hz samples faster than the step dt = {dt} s; use fs <= 1/dt = {1 / dt:.6g} Hz")
-    if solver not in SOLVERS:
-        raise ValueError(f"solver = {solver!r} is not known; choose one of {sorted(SOLVERS)}")
+    if solver not in SOLVER_NAMES:
+        raise ValueError(f"solver = {solver!r} is not known; choose one of {sorted(SOLVER_NAMES)}")
 
 
 def _check_sensor_filter(sensor_filter, settle, fs, prefix=""):
@@ -369,10 +323,11 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
     if max_steps is None:
         max_steps = int(n_steps * 1.1) + 16 if not adaptive else 20 * n_steps + 16
     if y0_offset is None:
-        y0_offset = jnp.zeros(N_STATE)
+        y0_offset = np.zeros(N_STATE)
     elif V.is_concrete(y0_offset) and np.shape(y0_offset) != (N_STATE,):
         raise ValueError(f"y0_offset has shape {np.shape(y0_offset)}; it needs shape ({N_STATE},): q (18), v (18), speed-error integral (1)")
-    y0_offset = jnp.asarray(y0_offset, dtype=float)
+    # NumPy when concrete: an eager JAX conversion is one more small program to compile
+    y0_offset = (np if V.is_concrete(y0_offset) else jnp).asarray(y0_offset, dtype=float)
     if progress and solver == "rk4" and not adaptive and n_steps <= max_steps and V.is_concrete(gearbox, op, y0_offset):
         # in pieces, with a progress bar that needs no host callback (`_simulate_pieces`)
         resp = _simulate_pieces(gearbox, op, y0_offset, n_out=n_out, fs=float(fs), settle=float(settle),
@@ -480,6 +435,10 @@ def _saved_times(n_out, fs, settle, dt, extra=0):
 @eqx.filter_jit
 def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive, rtol, atol, max_steps, progress,
               init="loaded", adjoint="auto", form="fused", sensor_filter="none"):
+    import diffrax
+
+    from .solvers import SOLVERS, RK4Unrolled
+
     model, y0 = _setup(gearbox, op, y0_offset, init)
     extra = _filter_margin(sensor_filter)
     ts = _saved_times(n_out, fs, settle, dt, extra)
@@ -562,6 +521,10 @@ def _advance(model, y, t0, t1, dt0, ts, *, form, max_steps):
     of equal size after a first of `dt0` (diffrax's `ConstantStepSize`), saving at `ts` (fixed
     length, inside [t0, t1]); returns (states at ts, state at t1, max_steps reached, other
     failure)."""
+    import diffrax
+
+    from .solvers import RK4Unrolled
+
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(FORMS[form][0]), RK4Unrolled(), t0=t0, t1=t1, dt0=dt0, y0=y, args=model,
         saveat=diffrax.SaveAt(ts=ts, t1=True), stepsize_controller=diffrax.ConstantStepSize(), max_steps=max_steps,
@@ -611,16 +574,19 @@ def _simulate_pieces(gearbox, op, y0_offset, *, n_out, fs, settle, dt, init, for
             dt0 = (t_ends[k + 1] - t_ends[k]) / n_k * (1.0 + 1e-12)
             # pad to one length with the piece's end time, so one program serves every piece;
             # the times as arrays: as Python floats filter_jit would make them static and recompile
+            # (NumPy arrays, and the pieces cut and joined in NumPy: eager JAX operations would
+            # each be one more program to compile)
             tk = np.concatenate([ts[g], np.full(width - len(g), t_ends[k + 1])])
-            ys_k, y, h, f = _advance_cached(model, y, *(jnp.asarray(x) for x in (t_ends[k], t_ends[k + 1], dt0, tk)),
+            ys_k, y, h, f = _advance_cached(model, y, *(np.asarray(x, dtype=np.float64)
+                                                        for x in (t_ends[k], t_ends[k + 1], dt0, tk)),
                                             form=form, max_steps=steps_budget)
-            out.append(ys_k[:len(g)])
+            out.append(np.asarray(ys_k)[:len(g)])
             hit, failed = hit | bool(h), failed | bool(f)
             bar.update(n_k)
     finally:
         bar.close()
-    ys = jnp.concatenate(out)
-    return _finish_cached(gearbox, op, model, ts, ys, jnp.asarray(hit), jnp.asarray(failed), dt=dt, fs=fs,
+    ys = np.concatenate(out)
+    return _finish_cached(gearbox, op, model, ts, ys, np.asarray(hit), np.asarray(failed), dt=dt, fs=fs,
                           solver="rk4", adaptive=False, form=form, sensor_filter=sensor_filter)
 
 
@@ -639,4 +605,4 @@ def contact_summary(gearbox: Gearbox, op: OperatingPoint, response: Response, th
             "max_share_lost": np.max(lost, axis=0)}
 
 
-__all__ = ["simulate", "contact_summary", "Response", "SimulationError", "Status", "Settings", "RK4", "RK4Unrolled", "SOLVERS", "frequencies", "N_STATE"]
+__all__ = ["simulate", "contact_summary", "Response", "SimulationError", "Status", "Settings", "SOLVER_NAMES", "frequencies", "N_STATE"]

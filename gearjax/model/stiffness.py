@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _validation as V
-from .geometry import involute, stage_geometry
+from .geometry import array_namespace, involute, stage_geometry
 
 N_PER_MM_UM = 1e9  # 1 N/(mm um) = 1e9 N/m^2
 
@@ -85,17 +85,18 @@ def iso6336_stiffness(stage, C_M: float = 0.8, C_R: float = 1.0, C_B: float = 1.
     contact-line length), which makes `k_l mean(L_sum) = c_gamma_alpha b`.
     """
     g = stage_geometry(stage)
-    cb2 = jnp.cos(g.beta_b) ** 2
-    zn1 = stage.z_p / (cb2 * jnp.cos(stage.beta))
-    zn2 = stage.z_g / (cb2 * jnp.cos(stage.beta))
+    xp = array_namespace(g, stage.beta, stage.x_p, stage.x_g)
+    cb2 = xp.cos(g.beta_b) ** 2
+    zn1 = stage.z_p / (cb2 * xp.cos(stage.beta))
+    zn2 = stage.z_g / (cb2 * xp.cos(stage.beta))
     x1, x2 = stage.x_p, stage.x_g
     q = (0.04723 + 0.15551 / zn1 + 0.25791 / zn2 - 0.00635 * x1 - 0.11654 * x1 / zn1
          - 0.00193 * x2 - 0.24188 * x2 / zn2 + 0.00529 * x1**2 + 0.00182 * x2**2)
     c_th = N_PER_MM_UM / q
-    c_single = c_th * C_M * C_R * C_B * jnp.cos(stage.beta)
+    c_single = c_th * C_M * C_R * C_B * xp.cos(stage.beta)
     c_ga = c_single * (0.75 * g.eps_a + 0.25)
     return {"c_th": c_th, "c_single": c_single, "c_gamma_alpha": c_ga,
-            "k_l": c_ga * jnp.cos(g.beta_b) / g.eps_a}
+            "k_l": c_ga * xp.cos(g.beta_b) / g.eps_a}
 
 
 # ---------------------------------------------------------------------------------------

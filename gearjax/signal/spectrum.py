@@ -26,9 +26,16 @@ from .. import _validation as V
 from .._programs import cached
 
 
-def hann(n: int):
-    """Periodic Hann window of length n."""
-    return 0.5 - 0.5 * jnp.cos(2 * jnp.pi * jnp.arange(n) / n)
+def hann(n: int, xp=jnp):
+    """Periodic Hann window of length n (`xp`: the array namespace, `jax.numpy` or NumPy)."""
+    return 0.5 - 0.5 * xp.cos(2 * xp.pi * xp.arange(n) / n)
+
+
+def _namespace(*xs):
+    # NumPy for concrete values (a recording, a finished simulation): eagerly, each JAX
+    # operation is a program of its own, compiled for each record length; traced values
+    # keep JAX, so the functions stay differentiable and jittable
+    return np if V.is_concrete(*xs) else jnp
 
 
 def _segmentation(n: int, nperseg, overlap: float) -> tuple[int, int, int]:
@@ -47,12 +54,14 @@ def _segmentation(n: int, nperseg, overlap: float) -> tuple[int, int, int]:
 
 
 def frames(x, nperseg=None, overlap: float = 0.5):
-    """Overlapping segments of `x`: shape `(..., n_segments, nperseg)`, each with its mean removed."""
-    x = jnp.asarray(x)
+    """Overlapping segments of `x`: shape `(..., n_segments, nperseg)`, each with its mean
+    removed (NumPy arrays for a concrete `x`, JAX arrays for a traced one)."""
+    xp = _namespace(x)
+    x = xp.asarray(x)
     L, hop, F = _segmentation(x.shape[-1], nperseg, overlap)
-    idx = jnp.arange(F)[:, None] * hop + jnp.arange(L)[None, :]
+    idx = np.arange(F)[:, None] * hop + np.arange(L)[None, :]
     seg = x[..., idx]
-    return seg - jnp.mean(seg, axis=-1, keepdims=True)
+    return seg - xp.mean(seg, axis=-1, keepdims=True)
 
 
 def welch_spectrum(x, fs, nperseg=None, overlap: float = 0.5):
@@ -63,14 +72,17 @@ def welch_spectrum(x, fs, nperseg=None, overlap: float = 0.5):
 
     **Returns:** `(f, amplitude)`: `f` (nperseg//2 + 1,) in Hz, resolution `fs/nperseg`;
     `amplitude` (..., nperseg//2 + 1) in units of `x`, power-averaged over segments.
-    A sinusoid of amplitude A on a bin reads A.
+    A sinusoid of amplitude A on a bin reads A. NumPy arrays for a concrete `x` (one
+    program per operation and record length is what JAX would compile eagerly), JAX arrays
+    for a traced one.
     """
+    xp = _namespace(x, fs)
     seg = frames(x, nperseg, overlap)
     L = seg.shape[-1]
-    w = hann(L)
-    X = jnp.fft.rfft(seg * w, axis=-1)
-    amp2 = (2.0 * jnp.abs(X) / jnp.sum(w)) ** 2
-    return jnp.fft.rfftfreq(L, 1.0 / fs), jnp.sqrt(jnp.mean(amp2, axis=-2))
+    w = hann(L, xp)
+    X = xp.fft.rfft(seg * w, axis=-1)
+    amp2 = (2.0 * xp.abs(X) / xp.sum(w)) ** 2
+    return xp.fft.rfftfreq(L, 1.0 / fs), xp.sqrt(xp.mean(amp2, axis=-2))
 
 
 def amplitude_spectrum(x, fs):
@@ -278,9 +290,9 @@ def _mesh_lines_concrete(x, fs, mesh_frequency, shaft_frequency, harmonics, side
     # a recording or a finished simulation: one compiled program (kept in the program
     # cache, `gearjax._programs`, with the compilation cache on) instead of about a hundred
     # eager operations, each lowered and compiled on its own; the checks read its results
-    x = jnp.asarray(x)
-    fm = jnp.atleast_1d(jnp.asarray(mesh_frequency, dtype=float))
-    fr = jnp.atleast_1d(jnp.asarray(shaft_frequency, dtype=float))
+    x = np.asarray(x)  # NumPy: eager JAX conversions would each compile a small program
+    fm = np.atleast_1d(np.asarray(mesh_frequency, dtype=float))
+    fr = np.atleast_1d(np.asarray(shaft_frequency, dtype=float))
     harmonics, sidebands = tuple(np.asarray(harmonics).tolist()), tuple(np.asarray(sidebands).tolist())
     _segmentation(x.shape[-1], nperseg, overlap)  # its errors, before the program is traced
     lines, n_in, df = _mesh_lines_cached(x, fm, fr, fs=float(fs), harmonics=harmonics, sidebands=sidebands,
@@ -300,7 +312,8 @@ def mesh_lines(response, harmonics=(1, 2, 3), sidebands=(1,), signal=None, npers
     1 intermediate, 2 output; default each stage's pinion shaft, (0, 1); a fault on gear 1
     modulates at shaft 1, on gear 2 at shaft 2)."""
     x = response.sensor if signal is None else signal
-    fr = jnp.stack([response.shaft_frequency[k] for k in sideband_shafts])
+    xp = np if V.is_concrete(response.shaft_frequency) else jnp  # NumPy: no eager programs
+    fr = xp.stack([xp.asarray(response.shaft_frequency)[k] for k in sideband_shafts])
     return mesh_line_amplitudes(x, response.fs, response.mesh_frequency, fr, harmonics, sidebands, nperseg, overlap,
                                 floor)
 

@@ -22,6 +22,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from .._validation import is_concrete
 from .spectrum import mesh_line_amplitudes, welch_spectrum
 
 TWO_PI = 2.0 * math.pi
@@ -111,12 +112,15 @@ def angular_resample(x, angle, samples_per_rev: int, n_rev: int):
 
     **Arguments:** `x` (n,) signal, `angle` (n,) increasing shaft angle (rad) at its
     samples, `samples_per_rev`, `n_rev` static integers (`revolutions(angle)` is the
-    most the record holds). **Returns:** `(n_rev, samples_per_rev)` array. Pure JAX.
+    most the record holds). **Returns:** `(n_rev, samples_per_rev)` array: JAX for a
+    traced `x` or `angle` (differentiable), NumPy for concrete ones (the same
+    interpolation, without compiling a program per operation and record length).
     """
-    x = jnp.asarray(x)
-    angle = jnp.asarray(angle)
-    grid = angle[0] + TWO_PI * jnp.arange(n_rev * samples_per_rev) / samples_per_rev
-    return jnp.interp(grid, angle, x).reshape(n_rev, samples_per_rev)
+    xp = np if is_concrete(x, angle) else jnp
+    x = xp.asarray(x)
+    angle = xp.asarray(angle)
+    grid = angle[0] + TWO_PI * xp.arange(n_rev * samples_per_rev) / samples_per_rev
+    return xp.interp(grid, angle, x).reshape(n_rev, samples_per_rev)
 
 
 class Synchronous(NamedTuple):
@@ -162,7 +166,8 @@ def tsa(x, angle, samples_per_rev: int | None = None, n_rev: int | None = None) 
     if nr < 1 or nr > avail:
         raise ValueError(f"n_rev = {nr} is not allowed: the record holds {avail} whole revolutions of this shaft")
     r = angular_resample(x, angle, spr, nr)
-    return Synchronous(jnp.mean(r, axis=0), r, TWO_PI * jnp.arange(spr) / spr)
+    xp = np if is_concrete(r) else jnp
+    return Synchronous(xp.mean(r, axis=0), r, TWO_PI * xp.arange(spr) / spr)
 
 
 def order_spectrum(x, angle, samples_per_rev: int | None = None, revs_per_segment: int | None = None,
