@@ -128,6 +128,13 @@ def test_cli_startup_quick(tmp_path):
     res = json.loads(out.read_text())
     assert set(res["runs_s"]) == {"cached first", "cached second"}
     assert len(res["second_over_first"]) == 1 and res["second_over_first"][0] > 0
+    # --against: this checkout against itself, interleaved
+    root = str(Path(__file__).resolve().parents[1])
+    out2 = tmp_path / "c2.json"
+    load("cli_startup").main(["--quick", "--against", root, "--json", str(out2)])
+    res2 = json.loads(out2.read_text())
+    assert set(res2["runs_s"]) == {"this", "against"} and res2["roots"]["against"] == root
+    assert all(len(v["first"]) == len(v["second"]) == 1 and v["second_over_first"][0] > 0 for v in res2["runs_s"].values())
 
 
 @pytest.mark.slow
