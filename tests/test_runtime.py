@@ -34,6 +34,13 @@ def test_cli_cores_errors_name_the_option(capsys, tmp_path):
     assert "--cores: cores = 0" in capsys.readouterr().err
 
 
+def _fresh_interpreter(code: str):
+    """Run `code` in a new Python process; **returns** the JSON its last output line holds."""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 def test_import_starts_no_runtime_and_use_cpu_cores_pins_a_fresh_process():
     """In a fresh interpreter: importing gearjax starts no JAX runtime, so `use_cpu_cores(1)`
     right after it is in time; the process then runs (and computes) on that one core."""
@@ -44,9 +51,7 @@ def test_import_starts_no_runtime_and_use_cpu_cores_pins_a_fresh_process():
             "import jax, jax.numpy as jnp\n"
             "assert float(jax.jit(lambda x: jnp.sum(x * x))(jnp.arange(4.0))) == 14.0\n"
             "import json; print(json.dumps([cores, sorted(os.sched_getaffinity(0))]))\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    cores, now = json.loads(r.stdout.strip().splitlines()[-1])
+    cores, now = _fresh_interpreter(code)
     assert len(cores) == 1 and now == cores
 
 
@@ -189,8 +194,10 @@ def test_concrete_values_compile_no_programs_and_import_no_diffrax():
             "before = len(events)\n"
             "jax.numpy.sin(jax.numpy.ones(3)).block_until_ready()\n"
             "import json; print(json.dumps([before, len(events), 'diffrax' in sys.modules]))\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    before, after, diffrax_loaded = json.loads(r.stdout.strip().splitlines()[-1])
+    before, after, diffrax_loaded = _fresh_interpreter(code)
     assert before == 0 and after >= 1
     assert not diffrax_loaded
+    # the solver names `simulate` validates against are the steppers `solvers` provides
+    from gearjax.model.simulate import SOLVER_NAMES, SOLVERS
+
+    assert tuple(SOLVERS) == SOLVER_NAMES
