@@ -10,7 +10,7 @@ import pytest
 import gearjax as gj
 from gearjax._progress import progress_bar
 from gearjax.files.targets import targets_from_rows
-from gearjax.workflows.calibrate import Problem, _fit_one, fit, fitted_parameters, information
+from gearjax.workflows.calibrate import Problem, _fit_one, covariance, fit, fitted_parameters, information
 
 D, W = "mesh_damping_ratio", "wear_ratio_1"
 K1, K2 = "stiffness_density_n_per_mm_um_1", "stiffness_density_n_per_mm_um_2"
@@ -75,6 +75,32 @@ def test_synthetic_recovery_from_the_default_start(synthetic, thesis):
     # the minimum): it found the truth's basin, not a local minimum above it
     r_truth = np.asarray(jax.jit(synthetic.residuals)(synthetic.theta_of(TRUTH)))
     assert res.history[-1] <= 0.5 * float(r_truth @ r_truth) and res.history[-1] < res.history[0]
+
+
+def test_covariance_keeps_its_precision_for_nearly_collinear_columns():
+    """Two coordinates the lines see almost alike (columns 1e-7 apart in angle) and columns
+    1e8 apart in scale: the Gauss-Newton covariance equals the exact (J^T J)^-1 of a J built
+    with a known one to 1e-7 (measured 2.7e-10). Inverting J^T J by its eigenvalues, which
+    squares J's condition number, was 6 % off here. An unseen direction gets an enormous
+    variance, not a NaN, and a non-finite entry is an error that names its column."""
+    rng = np.random.default_rng(0)
+    Q, _ = np.linalg.qr(rng.normal(size=(40, 3)))
+    R = np.array([[1.0, 1.0, 0.2], [0.0, 1e-7, 0.1], [0.0, 0.0, 0.8]])
+    D = np.array([1e4, 1.0, 1e-4])
+    J = Q @ R * D  # J^T J = D R^T R D: its inverse is known exactly
+    Ri = np.linalg.inv(R)
+    exact = Ri @ Ri.T / np.outer(D, D)
+    cond, cov = covariance(J)
+    np.testing.assert_allclose(np.diag(cov), np.diag(exact), rtol=1e-7)
+    np.testing.assert_allclose(cov, exact, rtol=1e-7, atol=1e-7 * np.abs(exact).max())
+    s = np.linalg.svd(J, compute_uv=False)
+    assert cond == pytest.approx((s[0] / s[-1]) ** 2, rel=1e-9) and cond > 1e20
+    _, cov0 = covariance(np.column_stack([J[:, :2], np.zeros(40)]))
+    assert np.all(np.isfinite(cov0)) and cov0[2, 2] > 1e200
+    bad = J.copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(RuntimeError, match="not finite in the column\\(s\\) of b"):
+        covariance(bad, ("a", "b", "c"))
 
 
 @pytest.mark.slow

@@ -309,6 +309,31 @@ class Information:
         return [n for n, ok in self.determined.items() if not ok]
 
 
+def covariance(J, names=()) -> tuple:
+    """`(condition, cov)`: the condition number of `J^T J` and the Gauss-Newton covariance
+    `(J^T J)^-1` of the coordinates, `J` (N, n) the Jacobian of the weighted residuals.
+    Taken from the singular value decomposition of `J` with its columns scaled to unit norm,
+    without forming `J^T J`, whose condition number is the square of `J`'s (for columns
+    1e-7 apart in angle the eigenvalues of `J^T J` gave variances 6 % off, the SVD 3e-10;
+    tests/test_calibrate.py); a direction the data do not see gets a variance of 1e300. A `J` with a non-finite entry
+    is an error that names its columns (`names`, the coordinates in order; indices past
+    them are named by number)."""
+    J = np.asarray(J, dtype=float)
+    bad = np.flatnonzero(~np.all(np.isfinite(J), axis=0))
+    if bad.size:
+        cols = [names[i] if i < len(names) else f"coordinate {i}" for i in bad]
+        raise RuntimeError(f"the Jacobian of the fit is not finite in the column(s) of {', '.join(cols)}: a simulation "
+                           "tangent overflowed at these values; start the fit nearer to plausible values or hold those "
+                           "parameters")
+    s = np.linalg.svd(J, compute_uv=False)
+    cond = float(s.max() ** 2 / max(s.min() ** 2, 1e-300)) if s.size else 1.0
+    d = np.linalg.norm(J, axis=0)
+    d = np.where(d > 0, d, 1.0)
+    _, sv, Vt = np.linalg.svd(J / d, full_matrices=False)
+    cov = (Vt.T / np.maximum(sv**2, 1e-300)) @ Vt / np.outer(d, d)
+    return cond, cov
+
+
 def information(problem: Problem, theta=None, J=None) -> Information:
     """Standard errors and correlations from `(J^T J)^-1` at `theta` (default: the start),
     `J` the Jacobian of the weighted residuals (computed when not given). Use it before
@@ -316,11 +341,8 @@ def information(problem: Problem, theta=None, J=None) -> Information:
     theta = problem.theta0() if theta is None else jnp.asarray(theta, dtype=float)
     if J is None:
         J = problem.compiled.jac(theta)
-    JtJ = np.asarray(J.T @ J)
-    w, V = np.linalg.eigh(JtJ)
-    cond = float(w.max() / max(w.min(), 1e-300))
-    well = bool(w.min() > 1e-10 * max(w.max(), 1e-300) and cond < 1e10)
-    cov_t = V @ np.diag(1.0 / np.maximum(w, 1e-300)) @ V.T
+    cond, cov_t = covariance(J, problem.names)
+    well = bool(cond < 1e10)
     se_t = np.sqrt(np.maximum(np.diag(cov_t), 0.0))
     determined = {n: bool(well and se_t[i] < parameters.get(n).determined_se) for i, n in enumerate(problem.names)}
     # delta method to physical values

@@ -52,6 +52,7 @@ from .. import parameters
 from .._progress import progress_bar
 from ..model.gearbox import TRANSLATION_NAMES, OperatingPoint
 from ..model.simulate import Settings, frequencies, simulate
+from .calibrate import covariance, fitted_parameters, start_values
 
 DB = 20.0 / math.log(10.0)  # dB per neper
 
@@ -316,8 +317,6 @@ class RigProblem:
                  transfer: TransferPath | None = None, smoothness_db: float = 3.0, detect_ratio: float = 2.0,
                  uncertainty_db: float = 1.0, fit_loads: bool = True, fit_transfer: bool = True, load_values=None,
                  transfer_values=None):
-        from .calibrate import fitted_parameters, start_values
-
         if not runs:
             raise ValueError("RigProblem needs at least one run")
         self.gearbox, self.runs, self.channels = gearbox, list(runs), tuple(channels)
@@ -592,6 +591,14 @@ class RigProblem:
         args.update(kw)
         return RigProblem(self.gearbox, runs, self.channels, **args)
 
+    def coordinate_names(self) -> list:
+        """What each coordinate of `theta` is: the registry parameters, `ln load_nm[CLASS]`
+        (when fitted), `ln|G| CHANNEL KNOT Hz` (when fitted)."""
+        loads = [f"ln load_nm[{c}]" for c in self.load_classes] if self.fit_loads else []
+        gains = [f"ln|G| {c.name} {k:.0f} Hz" for c in self.channels for k in self.transfer.knots] if (
+            self.fit_transfer) else []
+        return list(self.names) + loads + gains
+
     def value_names(self) -> list:
         """Names of `physical`'s entries: the registry parameters, then `load_nm[CLASS]`."""
         return list(self.names) + [f"load_nm[{c}]" for c in self.load_classes]
@@ -844,10 +851,7 @@ def _fit_from(problem, th, max_iter, tol, progress):
 
 
 def _result(problem, theta, res, J, history, iterations):
-    JtJ = J.T @ J
-    w, V = np.linalg.eigh(JtJ)
-    cond = float(w.max() / max(w.min(), 1e-300))
-    cov = V @ np.diag(1.0 / np.maximum(w, 1e-300)) @ V.T
+    cond, cov = covariance(J, problem.coordinate_names())
     se_t = np.sqrt(np.maximum(np.diag(cov), 0.0))
     vals = problem.describe(theta)
     th = jnp.asarray(theta)
