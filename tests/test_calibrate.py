@@ -97,6 +97,7 @@ def test_covariance_keeps_its_precision_for_nearly_collinear_columns():
     assert cond == pytest.approx((s[0] / s[-1]) ** 2, rel=1e-9) and cond > 1e20
     _, cov0 = covariance(np.column_stack([J[:, :2], np.zeros(40)]))
     assert np.all(np.isfinite(cov0)) and cov0[2, 2] > 1e200
+    assert covariance(np.zeros((40, 2)))[0] == 1e300  # nothing seen: the cap, not 0
     bad = J.copy()
     bad[5, 1] = np.nan
     with pytest.raises(RuntimeError, match="not finite in the column\\(s\\) of b"):

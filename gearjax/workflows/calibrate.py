@@ -314,8 +314,9 @@ def covariance(J, names=()) -> tuple:
     `(J^T J)^-1` of the coordinates, `J` (N, n) the Jacobian of the weighted residuals.
     Taken from the singular value decomposition of `J` with its columns scaled to unit norm,
     without forming `J^T J`, whose condition number is the square of `J`'s (for columns
-    1e-7 apart in angle the eigenvalues of `J^T J` gave variances 6 % off, the SVD 3e-10;
-    tests/test_calibrate.py); a direction the data do not see gets a variance of 1e300. A `J` with a non-finite entry
+    1e-7 apart in angle the eigenvalues of `J^T J` gave variances 6 % off, the SVD 2.7e-10;
+    tests/test_calibrate.py); a direction the data do not see gets a variance of 1e300, and
+    makes the condition number 1e300 (its cap). A `J` with a non-finite entry
     is an error that names its columns (`names`, the coordinates in order; indices past
     them are named by number)."""
     J = np.asarray(J, dtype=float)
@@ -326,7 +327,7 @@ def covariance(J, names=()) -> tuple:
                            "tangent overflowed at these values; start the fit nearer to plausible values or hold those "
                            "parameters")
     s = np.linalg.svd(J, compute_uv=False)
-    cond = float(s.max() ** 2 / max(s.min() ** 2, 1e-300)) if s.size else 1.0
+    cond = float(min((s.max() / s.min()) ** 2, 1e300)) if s.size and s.min() > 0 else (1e300 if s.size else 1.0)
     d = np.linalg.norm(J, axis=0)
     d = np.where(d > 0, d, 1.0)
     _, sv, Vt = np.linalg.svd(J / d, full_matrices=False)
