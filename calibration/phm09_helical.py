@@ -28,6 +28,7 @@ recordings are read from `../shared/data/phm09-helical/`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -60,10 +61,11 @@ def healthy_problem(man, runs, **kw):
                           uncertainty_db=man.uncertainty_db, **kw)
 
 
-def severity_fits(problem, res, runs, case, name, max_iter, progress):
+def severity_fits(problem, res, runs, case, name, max_iter, progress, keep=None):
     """Per speed: `name` fitted to `case`'s runs relative to the healthy fit
     (`rig.relative_runs`: the healthy model times the measured change from the healthy
-    run of the same speed and load), with every healthy value held."""
+    run of the same speed and load), with every healthy value held; `keep(line)`: the
+    lines to fit (default all)."""
     gb = problem.gearbox_at(jnp.asarray(res.theta))
     if name.startswith("breakage"):
         gb = with_breakage(gb, ToothBreakage(0.1, "rectangular", "pinion", 0), 2)
@@ -73,6 +75,9 @@ def severity_fits(problem, res, runs, case, name, max_iter, progress):
     out = []
     for s in SPEEDS:
         sel = rig.relative_runs(problem, res, [r for r in runs if r.case == case and r.speed_hz == s], healthy)
+        if keep is not None:
+            sel = [dataclasses.replace(r, lines={c: tuple(ln for ln in v if keep(ln)) for c, v in r.lines.items()})
+                   for r in sel]
         p = rig.RigProblem(gb, sel, problem.channels, (name,), settings=problem.settings, transfer=problem.transfer,
                            uncertainty_db=problem.uncertainty_db, fit_loads=False, fit_transfer=False,
                            load_values=loads, transfer_values=g)
@@ -273,7 +278,10 @@ def results_page(p, res, rep, holdouts, sev, seconds, times):
     for lab, d in load_differences(p.runs).items():
         md.append(f"| {lab} | {len(d)} | {np.mean(d):+.2f} | {np.std(d):.2f} |")
     md += ["", "A model in which a load class shifts every line by one factor can at best leave half that sd as its "
-           "RMS residual; the model's lines must follow the load line by line to do better.", ""]
+           "RMS residual; the model's lines must follow the load line by line to do better.", "",
+           "`calibration/phm09_limits.py` (results/phm09_limits.md) tries three changes of the model form against "
+           "this (each load class fitted alone, another sensor axis, the floor between the lines as evidence of the "
+           "transfer path) and fits the fault severities to the sidebands of the faulty gear's mesh only.", ""]
     return md
 
 

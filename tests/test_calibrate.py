@@ -1,6 +1,7 @@
 """Calibration: synthetic recovery, Jacobian vs finite differences, errors."""
 
 import dataclasses
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -98,6 +99,13 @@ def test_covariance_keeps_its_precision_for_nearly_collinear_columns():
     _, cov0 = covariance(np.column_stack([J[:, :2], np.zeros(40)]))
     assert np.all(np.isfinite(cov0)) and cov0[2, 2] > 1e200
     assert covariance(np.zeros((40, 2)))[0] == 1e300  # nothing seen: the cap, not 0
+    # columns 1e200 and 1e-200 (a tangent through an overflowing exp, a parameter at its
+    # limit): no overflow, finite values, the unseen one at the cap
+    huge = J * np.array([1e196, 1.0, 1e-196])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c, cv = covariance(huge)
+    assert c == 1e300 and np.all(np.isfinite(cv)) and cv[2, 2] == 1e300
     bad = J.copy()
     bad[5, 1] = np.nan
     with pytest.raises(RuntimeError, match="not finite in the column\\(s\\) of b"):

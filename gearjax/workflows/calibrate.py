@@ -327,12 +327,16 @@ def covariance(J, names=()) -> tuple:
                            "tangent overflowed at these values; start the fit nearer to plausible values or hold those "
                            "parameters")
     s = np.linalg.svd(J, compute_uv=False)
-    cond = float(min((s.max() / s.min()) ** 2, 1e300)) if s.size and s.min() > 0 else (1e300 if s.size else 1.0)
-    d = np.linalg.norm(J, axis=0)
+    ratio = s.max() / s.min() if s.size and s.min() > 0 else math.inf
+    cond = float(ratio**2) if ratio < 1e150 else 1e300 if s.size else 1.0
+    m = np.max(np.abs(J), axis=0) if J.size else np.ones(J.shape[1])
+    m = np.where(m > 0, m, 1.0)
+    d = m * np.linalg.norm(J / m, axis=0)  # scaled first: no overflow for entries over 1e154
     d = np.where(d > 0, d, 1.0)
     _, sv, Vt = np.linalg.svd(J / d, full_matrices=False)
-    cov = (Vt.T / np.maximum(sv**2, 1e-300)) @ Vt / np.outer(d, d)
-    return cond, cov
+    with np.errstate(over="ignore"):
+        cov = (Vt.T / np.maximum(sv**2, 1e-300)) @ Vt / d[:, None] / d[None, :]
+    return cond, np.clip(cov, -1e300, 1e300)  # beyond 1e300: a direction nothing sees
 
 
 def information(problem: Problem, theta=None, J=None) -> Information:

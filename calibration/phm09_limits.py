@@ -1,0 +1,276 @@
+"""What limits the PHM 2009 healthy fit: three changes of the model form, tried and measured.
+
+The healthy joint fit of `phm09_helical.py` leaves 7.4 dB RMS (target 3 dB). This script
+asks whether the model form the fit assumes is what stops it, one assumption at a time,
+on the six healthy recordings (both channels, the same lines, settings, priors, start grid
+and iterations as `phm09_helical.py`):
+
+1. **One model for both load classes.** The High and Low runs are fitted apart, each
+   with every parameter and its own transfer paths: the residual then bounds what any
+   mechanism that makes the lines follow the load class (a load-dependent stiffness, a
+   per-class transfer path) could gain over the joint fit.
+2. **The sensor axis.** Each channel reads the bearing force along the line of action
+   (`y`). An accelerometer on a retaining plate may sit at another angle in the
+   transverse plane: the fit is repeated with the channels reading `x` (the
+   off-line-of-action direction), and `cos a y + sin a x` at a = +45 and -45 deg. (The
+   axial bearing force of a helical mesh is tan(beta) times the line-of-action one in this
+   model, so an axial sensor reads the same lines as `y`.)
+3. **The floor between the lines as evidence of the transfer path.** A housing resonance
+   raises the broadband floor and the lines near it alike. The fine structure of the
+   floor (the 1/12-octave median of each recording's Welch spectrum, less a quadratic
+   trend in log frequency) is correlated with the joint fit's residuals, once from the
+   line's own recording and once from the recordings at the other speeds (which hold no
+   line at that frequency): only the second is evidence of the housing, since a strong
+   line raises its own recording's floor through its skirts.
+
+4. **Fault severities from the lines the fault modulates.** `phm09_helical.py` fits each
+   fault parameter to every line of its case relative to the healthy fit; here only to
+   the +-1 sidebands of the faulty gear's mesh at its shaft rate (stage 2 for the 24T
+   pinion's breakage, stage 1 for the bent input shaft's eccentricity), the signature a
+   condition-monitoring engineer reads, so that the lines a rebuild changes for other
+   reasons do not enter.
+
+It also sets the data's response to the load class beside the model's, per channel: the
+change High - Low of each harmonic detected in both runs, and its difference between the
+two channels (a transfer path shared by the load classes cancels from both).
+
+Writes `results/phm09_limits.{json,md}`. Run: `python calibration/phm09_limits.py` (about
+5 minutes on the 2-core development machine; the time is in the page's title). The
+recordings are read from `../shared/data/phm09-helical/`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import phm09_helical as ph
+
+import gearjax as gj
+from gearjax.files.recording import load_recording
+from gearjax.model.errors import gear_tolerances
+from gearjax.workflows import rig
+
+HERE = Path(__file__).resolve().parent
+AXES = {"x": 90.0, "+45 deg": 45.0, "-45 deg": -45.0}  # sensor axis from y toward x (deg)
+BODY = {"input_plate": "p1", "output_plate": "g2"}
+
+
+def _fit(man, runs, max_iter, progress):
+    p = ph.healthy_problem(man, runs)
+    t = time.perf_counter()
+    res = rig.fit_rig(p, max_iter=max_iter, progress=progress, start_grid=ph.GRID)
+    r, det = res.residuals_db, ~p.upper
+    out = {"seconds": time.perf_counter() - t, "rms_db": res.rms_db(p), "lines": int(det.sum()),
+           "iterations": res.iterations, "values": res.values, "std_errors": res.std_errors,
+           "undetermined": [n for n, v in res.determined.items() if not v],
+           "at_bound": [n for n, v in res.at_bound.items() if v],
+           "rms_db_per_channel": {c.name: float(np.sqrt(np.mean(r[det & (p.channel_index == i)] ** 2)))
+                                  for i, c in enumerate(p.channels)},
+           "prior_z": {n: (res.values[n] - m) / sd for n, (m, sd) in p.priors.items()}}
+    return p, res, out
+
+
+def _with_axis(man, deg):
+    a = math.radians(deg)
+    chans = []
+    for c in man.channels:
+        b = BODY[c.name]
+        f = {k: w for k, w in ((f"y_{b}", math.cos(a)), (f"x_{b}", math.sin(a))) if abs(w) > 1e-12}
+        chans.append(dataclasses.replace(c, force=f))
+    return dataclasses.replace(man, channels=tuple(chans))
+
+
+def floor_spectra(man, runs, nperseg=2**14):
+    """{(file, channel): (f, floor dB)}: the 1/12-octave median of each recording's Welch
+    power spectrum (dB re 1 V^2/Hz)."""
+    out = {}
+    for r in runs:
+        rec = load_recording(man.data / r.file, fs=man.fs, tach_channel=man.tach_channel, ppr=man.ppr,
+                             channels=[c.column for c in man.channels])
+        for ci, ch in enumerate(man.channels):
+            f, P = gj.welch_spectrum(np.asarray(rec.channel(ci)), man.fs, nperseg=nperseg)
+            f, db = np.asarray(f), 10 * np.log10(np.asarray(P) + 1e-300)
+            keep = f > 100.0
+            f, db = f[keep], db[keep]
+            lo, hi = np.searchsorted(f, f * 2 ** (-1 / 24)), np.searchsorted(f, f * 2 ** (1 / 24))
+            out[(r.file, ch.name)] = (f, np.array([np.median(db[a:max(b, a + 1)]) for a, b in zip(lo, hi)]))
+    return out
+
+
+def floor_evidence(runs, rows, spectra) -> dict:
+    """Correlation of the detrended floor at each detected line (own recording / the
+    other speeds' recordings) with measured - fitted (dB), per channel and load class."""
+    by_file = {r.file: r for r in runs}
+    out = {}
+    for ch in sorted({t["channel"] for t in rows}):
+        for ld in ("High", "Low"):
+            rr = [t for t in rows if t["channel"] == ch and not t["upper_bound"] and by_file[t["file"]].load == ld]
+            f = np.array([t["frequency_hz"] for t in rr])
+            miss = np.array([-t["residual_db"] for t in rr])
+            own = np.array([np.interp(t["frequency_hz"], *spectra[(t["file"], ch)]) for t in rr])
+            other = np.array([np.mean([np.interp(t["frequency_hz"], *spectra[(r.file, ch)]) for r in runs
+                                       if r.speed_hz != by_file[t["file"]].speed_hz]) for t in rr])
+            A = np.vstack([np.ones_like(f), np.log(f), np.log(f) ** 2]).T
+
+            def detrend(y):
+                return y - A @ np.linalg.lstsq(A, y, rcond=None)[0]
+
+            o, x = detrend(own), detrend(other)
+            out[f"{ch} {ld}"] = {"lines": len(rr), "corr_own": float(np.corrcoef(o, miss)[0, 1]),
+                                 "corr_other_speeds": float(np.corrcoef(x, miss)[0, 1]),
+                                 "slope_other_speeds": float(np.polyfit(x, miss, 1)[0]),
+                                 "sd_other_speeds_db": float(np.std(x))}
+    return out
+
+
+def load_response(rows) -> list:
+    """Per speed and harmonic detected in both load classes on both channels: High - Low
+    (dB) measured and fitted on each channel."""
+    key = {}
+    for t in rows:
+        if t["sideband"] == 0:
+            speed, load = t["run"].split()[1], t["run"].split()[-1]
+            key.setdefault((speed, t["stage"], t["harmonic"]), {})[(t["channel"], load)] = t
+    out = []
+    for (speed, st, h), d in sorted(key.items(), key=lambda kv: (float(kv[0][0]), kv[0][1], kv[0][2])):
+        if len(d) < 4 or any(t["upper_bound"] for t in d.values()):
+            continue
+        row = {"speed_hz": float(speed), "stage": st, "harmonic": h}
+        for ch in ("input_plate", "output_plate"):
+            hi, lo = d[(ch, "High")], d[(ch, "Low")]
+            row[f"measured_{ch}"] = 20 * math.log10(hi["measured"] / lo["measured"])
+            row[f"fitted_{ch}"] = 20 * math.log10(hi["fitted"] / lo["fitted"])
+        out.append(row)
+    return out
+
+
+def page(out) -> list:
+    j = out["joint"]
+    md = [f"# PHM 2009 helical gearbox: what limits the healthy fit ({out['seconds'] / 60:.1f} min)", "",
+          "Written by `calibration/phm09_limits.py` (what each study does is in its docstring) on the six healthy "
+          "recordings, both channels, with the settings, priors, start grid and iterations of "
+          "`calibration/phm09_helical.py`.", "",
+          "## 1. One model for both load classes, and the sensor axis", "",
+          "| fit | detected lines | RMS residual (dB) | input_plate / output_plate (dB) | iterations | seconds | "
+          "values outside 3 prior sd | not determined |", "|---|---|---|---|---|---|---|---|"]
+    for name, f in [("joint (as phm09_helical.py)", j)] + list(out["variants"].items()):
+        far = [f"{n} {f['values'][n]:.3g} ({z:+.1f} sd)" for n, z in f["prior_z"].items() if abs(z) > 3]
+        ch = f["rms_db_per_channel"]
+        md.append(f"| {name} | {f['lines']} | {f['rms_db']:.2f} | {ch['input_plate']:.2f} / {ch['output_plate']:.2f} | "
+                  f"{f['iterations']} | {f['seconds']:.0f} | {', '.join(far) or 'none'} | "
+                  f"{', '.join(f['undetermined']) or 'none'} |")
+    names = list(j["values"])
+    md += ["", "Fitted values:", "", "| fit | " + " | ".join(names) + " |", "|---" * (1 + len(names)) + "|"]
+    for name, f in [("joint", j)] + list(out["variants"].items()):
+        md.append(f"| {name} | " + " | ".join(f"{f['values'][n]:.3g}" if n in f["values"] else "-" for n in names)
+                  + " |")
+    lo = min(out["variants"][k]["rms_db"] for k in ("High runs alone", "Low runs alone"))
+    hi = max(out["variants"][k]["rms_db"] for k in ("High runs alone", "Low runs alone"))
+    ax = [out["variants"][f"sensor axis {k}"]["rms_db"] for k in AXES]
+    gb, _ = gj.load_gearbox(rig.load_manifest(ph.MANIFEST).gearbox)
+    e10 = {j + 1: gear_tolerances(st, "pinion", 10)["F_rT"] / 2 for j, st in enumerate(gb.stages)}
+    ecc = [f"{name}: {n} {v:.3g}" for name, f in out["variants"].items() for n, v in f["values"].items()
+           if n.startswith("runout_pinion_um_") and v > e10[int(n[-1])]]
+    md += ["", f"- Fitted apart, each load class with every parameter of this fit and transfer paths of its own, the "
+           f"fit leaves {lo:.2f}-{hi:.2f} dB. Letting any of these follow the load class cannot bring the joint fit "
+           "to 3 dB, since the joint fit cannot do better than the two separate ones: a change of the model form "
+           "has to lower the residual at a single load first.",
+           f"- A sensor axis off the line of action leaves {min(ax):.2f}-{max(ax):.2f} dB against {j['rms_db']:.2f}.",
+           "- Pinion eccentricities beyond ISO 1328-1's runout tolerance at grade 10 (e = F_r / 2: "
+           f"{e10[1]:.1f} and {e10[2]:.1f} um for the two pinions), in um: {'; '.join(ecc) or 'none'}. The joint "
+           f"fit's are {j['values']['runout_pinion_um_1']:.3g} and {j['values']['runout_pinion_um_2']:.3g} um. What "
+           "the variants gain, they gain with values a test gearbox would not have.",
+           "", "## 2. The load response, measured and fitted", "",
+           "High - Low (dB) of each harmonic detected in all four runs of a speed (both load classes, both "
+           "channels); fitted: the joint fit's model. A transfer path shared by the load classes cancels from each "
+           "column, and the last two columns are input - output.", "",
+           "| speed (Hz) | line | measured, input | measured, output | fitted, input | fitted, output | "
+           "measured in - out | fitted in - out |", "|---|---|---|---|---|---|---|---|"]
+    for r in out["load_response"]:
+        mi, mo, fi, fo = (r[f"{a}_{c}"] for a in ("measured", "fitted") for c in ("input_plate", "output_plate"))
+        md.append(f"| {r['speed_hz']:g} | stage {r['stage']} {r['harmonic']}x | {mi:+.1f} | {mo:+.1f} | {fi:+.1f} | "
+                  f"{fo:+.1f} | {mi - mo:+.1f} | {fi - fo:+.1f} |")
+    lr = out["load_response"]
+    dm = np.array([r["measured_input_plate"] - r["measured_output_plate"] for r in lr])
+    dfit = np.array([r["fitted_input_plate"] - r["fitted_output_plate"] for r in lr])
+    md += ["", f"Over these {len(lr)} harmonics the measured input - output difference has an sd of {np.std(dm):.1f} dB "
+           f"(range {dm.min():+.1f} to {dm.max():+.1f}), the fitted one {np.std(dfit):.1f} dB "
+           f"({dfit.min():+.1f} to {dfit.max():+.1f}).", "",
+           "## 3. The floor between the lines", "",
+           "Correlation of the detrended floor at each detected line with measured - fitted (dB) of the joint fit:", "",
+           "| channel, load | lines | own recording | other speeds' recordings | slope, other speeds (dB/dB) | "
+           "sd of the detrended floor, other speeds (dB) |", "|---|---|---|---|---|---|"]
+    for k, v in out["floor_evidence"].items():
+        md.append(f"| {k} | {v['lines']} | {v['corr_own']:+.2f} | {v['corr_other_speeds']:+.2f} | "
+                  f"{v['slope_other_speeds']:+.2f} | {v['sd_other_speeds_db']:.1f} |")
+    co = [v["corr_other_speeds"] for v in out["floor_evidence"].values()]
+    cw = [v["corr_own"] for v in out["floor_evidence"].values()]
+    sd = [v["sd_other_speeds_db"] for v in out["floor_evidence"].values()]
+    md += ["", f"The other speeds' floor, the evidence of the housing, correlates {min(co):+.2f} to {max(co):+.2f} with "
+           f"what the fit misses, and its fine structure is small ({min(sd):.1f}-{max(sd):.1f} dB sd at 1/12-octave "
+           "resolution against residuals of about 7 dB). The floor of the line's own recording correlates "
+           f"{min(cw):+.2f} to {max(cw):+.2f}: a line the model misses upward raises its own recording's floor, so "
+           "that floor is not independent evidence. Shaping the transfer path by the floor would add little the "
+           "smooth path lacks.", "",
+           "## 4. Fault severities from the lines the fault modulates", "",
+           "As in `phm09_helical.py` (every healthy value held, each case's runs relative to the healthy fit), but "
+           "fitted only to the +-1 sidebands of the faulty gear's mesh: stage 2 for the 24T pinion's breakage "
+           "(baseline 0), stage 1 for the bent input shaft's eccentricity (baseline: the healthy fit's, "
+           f"{out['healthy_runout_pinion_um_1'][0]:.3g} +- {out['healthy_runout_pinion_um_1'][1]:.2g} um).", "",
+           "| parameter | case | speed (Hz) | lines | value | std error | on a bound | RMS residual (dB) |",
+           "|---|---|---|---|---|---|---|---|"]
+    for name, rows in out["signature_severities"].items():
+        for x in rows:
+            md.append(f"| {name} | {x['case']} | {x['speed_hz']:g} | {x['lines']} | {x['value']:.4g} | "
+                      f"{x['std_error']:.3g} | {'YES' if x['at_bound'] else 'no'} | {x['rms_db']:.2f} |")
+    br = out["signature_severities"]["breakage_severity_2"]
+    sep = [x for x in br if x["value"] - 2 * x["std_error"] > 0 and not x["at_bound"]]
+    md += ["", f"{len(sep)} of the {len(br)} breakage fits lie 2 standard errors above the baseline "
+           "(" + ", ".join(f"{x['case']} {x['speed_hz']:g} Hz" for x in sep) + "); fitting the signature alone "
+           "does not separate the faults from the healthy build at every speed either.", ""]
+    return md
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--max-iter", type=int, default=10, help="iterations of every fit")
+    ap.add_argument("--severity-iter", type=int, default=6, help="iterations of each severity fit")
+    ap.add_argument("--out", type=Path, default=HERE / "results")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    prog = not args.no_progress
+    t0 = time.perf_counter()
+    man = rig.load_manifest(ph.MANIFEST)
+    every = rig.measure(man, progress=prog)
+    runs = [r for r in every if r.case == "healthy"]
+    p, res, joint = _fit(man, runs, args.max_iter, prog)
+    signature = {}
+    for name, cases, stage in (("breakage_severity_2", ("chipped", "broken"), 2), ("runout_pinion_um_1", ("bent",), 1)):
+        signature[name] = [x for case in cases for x in ph.severity_fits(
+            p, res, every, case, name, args.severity_iter, prog, keep=lambda ln, s=stage: ln.stage == s and ln.sideband != 0)]
+    baseline = {"runout_pinion_um_1": [res.values["runout_pinion_um_1"], res.std_errors["runout_pinion_um_1"]]}
+    rows = rig.rig_report(p, res)["targets"]
+    variants = {}
+    for ld in ("High", "Low"):
+        variants[f"{ld} runs alone"] = _fit(man, [r for r in runs if r.load == ld], args.max_iter, prog)[2]
+    for k, deg in AXES.items():
+        variants[f"sensor axis {k}"] = _fit(_with_axis(man, deg), runs, args.max_iter, prog)[2]
+    out = {"joint": joint, "variants": variants, "load_response": load_response(rows),
+           "floor_evidence": floor_evidence(runs, rows, floor_spectra(man, runs)), "signature_severities": signature,
+           "healthy_runout_pinion_um_1": baseline["runout_pinion_um_1"]}
+    out["seconds"] = time.perf_counter() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "phm09_limits.json").write_text(json.dumps(out, indent=1))
+    md = page(out)
+    (args.out / "phm09_limits.md").write_text("\n".join(md))
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
