@@ -158,4 +158,5 @@ else:
 # recordings the joint fit leaves several dB per line (the results page,
 # `calibration/results/phm09_helical.md`, gives the numbers and what limits them: the
 # High and Low runs of one speed differ line by line by far more than any one load factor
-# can follow).
+# can follow; `calibration/results/phm09_limits.md` measures what three changes of the
+# model form do against it).
