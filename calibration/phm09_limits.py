@@ -35,7 +35,7 @@ change High - Low of each harmonic detected in both runs, and its difference bet
 two channels (a transfer path shared by the load classes cancels from both).
 
 Writes `results/phm09_limits.{json,md}`. Run: `python calibration/phm09_limits.py` (about
-5 minutes on the 2-core development machine; the time is in the page's title). The
+14 minutes in one run on the 2-core development machine; the time is in the page's title). The
 recordings are read from `../shared/data/phm09-helical/`.
 """
 
@@ -58,7 +58,6 @@ from gearjax.workflows import rig
 
 HERE = Path(__file__).resolve().parent
 AXES = {"x": 90.0, "+45 deg": 45.0, "-45 deg": -45.0}  # sensor axis from y toward x (deg)
-BODY = {"input_plate": "p1", "output_plate": "g2"}
 
 
 def _fit(man, runs, max_iter, progress):
@@ -80,7 +79,7 @@ def _with_axis(man, deg):
     a = math.radians(deg)
     chans = []
     for c in man.channels:
-        b = BODY[c.name]
+        (b,) = {k.split("_", 1)[1] for k in c.force}  # the body the manifest's channel reads
         f = {k: w for k, w in ((f"y_{b}", math.cos(a)), (f"x_{b}", math.sin(a))) if abs(w) > 1e-12}
         chans.append(dataclasses.replace(c, force=f))
     return dataclasses.replace(man, channels=tuple(chans))
