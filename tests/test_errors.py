@@ -418,3 +418,53 @@ def test_friction_series_of_each_pair_derivatives_equal_finite_differences():
         e[i] = h
         fd = (float(f(x + e)) - float(f(x - e))) / (2 * h)
         assert gr[i] == pytest.approx(fd, rel=1e-4), (i, gr[i], fd)
+
+
+def test_mean_slope_deviations_by_name():
+    """`profile_slope_mean_pinion_um_2` and `lead_slope_mean_gear_um_2` set the mean over the
+    teeth and keep each tooth's departure from it; a slope common to every tooth repeats
+    with the mesh (the stage-2 mesh force at a fixed state is the same at t and t + T_m2)
+    and changes the mesh force, a slope that varies from tooth to tooth does not repeat;
+    the means are gearbox-file keys that read back; the derivative of the mesh force with
+    respect to a mean equals central differences."""
+    graded = gj.with_manufacturing_errors(GB, 6, 0)
+    prof, lead = gj.parameters.get("profile_slope_mean_pinion_um_2"), gj.parameters.get("lead_slope_mean_gear_um_2")
+    assert prof.fittable and lead.fittable and prof.unit == "um"
+    gb, op = prof.apply(graded, OP, 3.0)
+    a, b = np.asarray(gb.stages[1].errors_p.profile_slope), np.asarray(graded.stages[1].errors_p.profile_slope)
+    assert a.mean() / UM == pytest.approx(3.0, rel=1e-12) and float(prof.value(gb, op)) == pytest.approx(3.0)
+    np.testing.assert_allclose((a - a.mean()) / UM, (b - b.mean()) / UM, atol=1e-9)  # departures kept
+    np.testing.assert_allclose(np.asarray(gb.stages[1].errors_g.lead_slope), np.asarray(
+        graded.stages[1].errors_g.lead_slope), rtol=0, atol=0)  # the other gear untouched
+
+    m0 = D.build_model(GB, OP)
+    q, v = D.initial_state(m0)[:18], jnp.zeros(18)
+    T = 2 * np.pi / (float(m0.omega_nom[D.ROT["p2"]]) * GB.stages[1].z_p)
+
+    def force(gb, t):
+        return float(D.stage_state(D.build_model(gb, OP), 1, t, q, v).force)
+
+    common, _ = lead.apply(prof.apply(GB, OP, 3.0)[0], OP, -2.0)
+    varied = with_gear_errors(GB, 2, "pinion", GearErrors(profile_slope=np.linspace(-3, 3, 13) * UM))
+    ts = np.linspace(0, T, 7)[:-1] + 1e-4
+    f0 = np.array([force(GB, t) for t in ts])
+    f1 = np.array([[force(common, t), force(common, t + 5 * T)] for t in ts])
+    f2 = np.array([[force(varied, t), force(varied, t + 5 * T)] for t in ts])
+    scale = np.max(np.abs(f0))
+    assert np.max(np.abs(f1[:, 1] - f1[:, 0])) < 1e-9 * scale  # mesh-periodic
+    assert np.max(np.abs(f1[:, 0] - f0)) > 1e-2 * scale  # and an excitation of the mesh
+    assert np.max(np.abs(f2[:, 1] - f2[:, 0])) > 1e-2 * scale  # per-tooth: not mesh-periodic
+
+    data = set_values(read_gearbox_file(), {"quality_grade_2": 6, "profile_slope_mean_pinion_um_2": 3.0,
+                                            "lead_slope_mean_gear_um_2": -2.0})
+    gf, of = gearbox_from_dict(data)
+    assert float(prof.value(gf, of)) == pytest.approx(3.0) and float(lead.value(gf, of)) == pytest.approx(-2.0)
+    np.testing.assert_allclose(np.asarray(gf.stages[1].errors_p.profile_slope), a, atol=1e-18)
+
+    def f_of(x):
+        g, _ = prof.apply(graded, OP, x)
+        return D.stage_state(D.build_model(g, OP), 1, ts[2], q, v).force
+
+    d = float(jax.grad(f_of)(3.0))
+    fd = float((f_of(3.0 + 1e-3) - f_of(3.0 - 1e-3)) / 2e-3)
+    assert d == pytest.approx(fd, rel=1e-6) and abs(d) > 0

@@ -140,6 +140,30 @@ def test_fit_recovers_known_values_and_predicts_its_own_lines(synthetic):
 
 
 @pytest.mark.slow
+def test_a_step_whose_tangents_overflow_is_refused(synthetic, monkeypatch):
+    """A step whose residuals are finite but whose Jacobian is not (a simulation tangent
+    that overflowed, on the edge of stability or of contact loss) is refused and a shorter
+    one taken: the fit still reaches the known values. Here the Jacobian at the first
+    accepted step is made NaN; before the refusal the fit stopped at that step."""
+    p, truth, K = synthetic
+    orig, calls = p.residuals_and_jacobian, []
+
+    def poisoned(th, jacobian=True):
+        r, J = orig(th, jacobian)
+        if jacobian:
+            calls.append(np.array(th))
+            if len(calls) == 2:
+                J = np.full_like(J, np.nan)
+        return r, J
+
+    monkeypatch.setattr(p, "residuals_and_jacobian", poisoned)
+    res = rig.fit_rig(p, max_iter=15, progress=False)
+    assert len(calls) > 3
+    assert res.values["stiffness_density_n_per_mm_um_2"] == pytest.approx(8.0, rel=1e-3)
+    assert res.values["load_nm[A]"] == pytest.approx(15.0, rel=1e-3)
+
+
+@pytest.mark.slow
 def test_start_grid_finds_the_helix_angle_a_local_fit_misses():
     """An unknown helix angle (stage 2, range 10-35 deg in the gearbox file): the loss has
     several minima, the start grid's best cell holds the true 27 deg, the fit from there

@@ -400,7 +400,8 @@ def _pairs_for_ranges(path, where, stage: int, args, kw, ranges):
 
 def _with_file_errors(stage, st: dict, val, i: int):
     """`stage` with the manufacturing errors its `[[stage]]` table `st` gives: a
-    `quality_grade` draw (stream `error_seed`), then each explicit key over it."""
+    `quality_grade` draw (stream `error_seed`), then each explicit key over it, then the
+    means over the teeth (`profile_slope_mean_pinion_um`, ...) over the lists."""
     from ..model.errors import GEARS, GearErrors, draw_gear_errors, wear_pattern
 
     grade, seed = st.get("quality_grade"), int(val(st, "error_seed"))
@@ -410,7 +411,8 @@ def _with_file_errors(stage, st: dict, val, i: int):
         var_key = "wear_tooth_variation" if gear == "pinion" else "wear_tooth_variation_gear"
         keys = [f"runout_{gear}_um", f"runout_phase_{gear}_deg", f"pitch_deviation_{gear}_um",
                 f"profile_slope_{gear}_um", f"lead_slope_{gear}_um", f"wear_factor_{gear}", var_key]
-        if grade is None and not any(k in st for k in keys):
+        means = {"profile_slope": f"profile_slope_mean_{gear}_um", "lead_slope": f"lead_slope_mean_{gear}_um"}
+        if grade is None and not any(k in st for k in keys + list(means.values())):
             out[gear] = None
             continue
         if grade is not None and not 1 <= grade <= 11:
@@ -422,6 +424,10 @@ def _with_file_errors(stage, st: dict, val, i: int):
                 if len(st[k]) != z:
                     raise ValueError(f"{k} has {len(st[k])} values: the {gear} has {z} teeth, one value per tooth")
                 kw[k] = np.asarray(st[k], dtype=float) * (1e-6 if k.endswith("_um") else 1.0)
+        for field, k in means.items():  # the mean over the teeth, each tooth's departure from it kept
+            if k in st:
+                a = np.asarray(kw.get(f"{field}_{gear}_um", getattr(e, field)), dtype=float)
+                kw[f"{field}_{gear}_um"] = a - a.mean() + 1e-6 * float(st[k])
         e = GearErrors(1e-6 * st[keys[0]] if keys[0] in st else e.runout,
                        math.radians(st[keys[1]]) if keys[1] in st else e.runout_phase,
                        kw.get(keys[2], e.pitch), kw.get(keys[3], e.profile_slope), kw.get(keys[4], e.lead_slope),

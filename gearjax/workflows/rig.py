@@ -809,6 +809,8 @@ def _fit_from(problem, th, max_iter, tol, progress):
                 return None, None, g_prev
             th[n_s:] = problem.solve_transfer(np.asarray(la), g_prev)
         r, J = problem.residuals_and_jacobian(th, jacobian=jac)
+        if jac and not np.all(np.isfinite(J)):  # refused by the caller
+            return r, J, th[n_s:]
         if jac and problem.fit_transfer:  # project the simulated columns off the transfer path's
             A, Js = J[:, n_s:], J[:, :n_s]
             J = Js - A @ np.linalg.lstsq(A, Js, rcond=None)[0]
@@ -820,6 +822,9 @@ def _fit_from(problem, th, max_iter, tol, progress):
     r, J, g = evaluate(ts, g, True)
     if r is None:
         raise RuntimeError("the simulation fails at the start values: move the stiffness or damping into a stable range")
+    if not np.all(np.isfinite(J)):
+        raise RuntimeError("the Jacobian of the fit is not finite at the start values (a simulation tangent "
+                           "overflowed): start nearer to plausible values or hold the parameters concerned")
     cost = 0.5 * float(r @ r)
     history, it, lam = [cost], 0, 1e-2
     bar = progress_bar(progress, max_iter, "calibrate rig")
@@ -837,13 +842,20 @@ def _fit_from(problem, th, max_iter, tol, progress):
         if not improved:
             break
         rel = (cost - c_new) / max(cost, 1e-300)
+        r_t, J_t, g_t = evaluate(ts + step, g_new, True) if rel >= tol else (None, None, None)
+        if rel >= tol and not np.all(np.isfinite(J_t)):
+            # the residuals are finite there but a simulation tangent overflowed (a run on the
+            # edge of stability or of contact loss): refuse the step and take a shorter one
+            lam *= 16
+            bar.update(1)
+            continue
         ts, g, cost, lam = ts + step, g_new, c_new, max(lam / 3, 1e-7)
         history.append(cost)
         bar.update(1)
         bar.set_postfix(loss=f"{cost:.4g}")
         if rel < tol:
             break
-        r, J, g = evaluate(ts, g, True)
+        r, J, g = r_t, J_t, g_t
     bar.close()
     th = np.concatenate([ts, g])
     res, J = problem.residuals_and_jacobian(th)
