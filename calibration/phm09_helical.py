@@ -9,7 +9,8 @@ shaft) x 3 speeds x 2 load classes, both accelerometers; model `configs/phm09_he
    line (`gearjax.workflows.rig.measure`).
 2. Healthy joint fit (`RigProblem`, 6 runs x 2 channels): the mesh damping ratio, both
    stiffness densities, the eccentricities of the input pinion and of the 24T pinion (the
-   healthy box's sideband sources), the unknown helix angle (one for both stages, within
+   healthy box's sideband sources), the mean profile and lead slope deviations of both
+   pinions (a mesh excitation that does not scale with the load), the unknown helix angle (one for both stages, within
    the gearbox file's range, started from the best of a 10-point grid across it), one
    load torque per load class, and a log-gain transfer path per channel; priors from the
    manifest.
@@ -43,7 +44,11 @@ from gearjax.workflows import rig
 HERE = Path(__file__).resolve().parent
 MANIFEST = HERE / "manifests" / "phm09_runs.toml"
 NAMES = ("mesh_damping_ratio", "stiffness_density_n_per_mm_um_1", "stiffness_density_n_per_mm_um_2",
-         "runout_pinion_um_1", "runout_pinion_um_2", "helix_angle_deg")
+         "runout_pinion_um_1", "runout_pinion_um_2", "helix_angle_deg",
+         # the mean profile and lead slope deviations of both pinions: an excitation with the
+         # mesh period that does not scale with the load (docs/model/errors.md, "Mean slopes")
+         "profile_slope_mean_pinion_um_1", "profile_slope_mean_pinion_um_2", "lead_slope_mean_pinion_um_1",
+         "lead_slope_mean_pinion_um_2")
 # the helix angle's loss has several minima (docs/guide/rig-calibration.md): start from the
 # best of 10 values across the gearbox file's range
 GRID = {"helix_angle_deg": 10}

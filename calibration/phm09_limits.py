@@ -1,6 +1,6 @@
 """What limits the PHM 2009 healthy fit: three changes of the model form, tried and measured.
 
-The healthy joint fit of `phm09_helical.py` leaves 7.4 dB RMS (target 3 dB). This script
+The healthy joint fit of `phm09_helical.py` leaves 6.8 dB RMS (target 3 dB). This script
 asks whether the model form the fit assumes is what stops it, one assumption at a time,
 on the six healthy recordings (both channels, the same lines, settings, priors, start grid
 and iterations as `phm09_helical.py`):
@@ -8,7 +8,9 @@ and iterations as `phm09_helical.py`):
 1. **One model for both load classes.** The High and Low runs are fitted apart, each
    with every parameter and its own transfer paths: the residual then bounds what any
    mechanism that makes the lines follow the load class (a load-dependent stiffness, a
-   per-class transfer path) could gain over the joint fit.
+   per-class transfer path) could gain over the joint fit. And the joint fit once more
+   with the load priors tight and in the order the classes are named (High 25 +- 5,
+   Low 10 +- 4 N m, `ORDERED_LOADS`): the joint fit puts the Low class above the High one.
 2. **The sensor axis.** Each channel reads the bearing force along the line of action
    (`y`). An accelerometer on a retaining plate may sit at another angle in the
    transverse plane: the fit is repeated with the channels reading `x` (the
@@ -35,7 +37,7 @@ change High - Low of each harmonic detected in both runs, and its difference bet
 two channels (a transfer path shared by the load classes cancels from both).
 
 Writes `results/phm09_limits.{json,md}`. Run: `python calibration/phm09_limits.py` (about
-14 minutes in one run on the 2-core development machine; the time is in the page's title). The
+15 minutes in one run on the 2-core development machine; the time is in the page's title). The
 recordings are read from `../shared/data/phm09-helical/`.
 """
 
@@ -58,6 +60,9 @@ from gearjax.workflows import rig
 
 HERE = Path(__file__).resolve().parent
 AXES = {"x": 90.0, "+45 deg": 45.0, "-45 deg": -45.0}  # sensor axis from y toward x (deg)
+# (start, prior mean, prior sd) in N m: ASSUMED, the named order with sds of a fifth to 0.4
+# of the means, so that a fit against that order has to pay for it
+ORDERED_LOADS = {"High": (25.0, 25.0, 5.0), "Low": (10.0, 10.0, 4.0)}
 
 
 def _fit(man, runs, max_iter, progress):
@@ -172,6 +177,9 @@ def page(out) -> list:
     lo = min(out["variants"][k]["rms_db"] for k in ("High runs alone", "Low runs alone"))
     hi = max(out["variants"][k]["rms_db"] for k in ("High runs alone", "Low runs alone"))
     ax = [out["variants"][f"sensor axis {k}"]["rms_db"] for k in AXES]
+    od = out["variants"]["loads in the named order"]
+    n_fall, n_fit_fall = (sum(r[f"{w}_{c}"] < 0 for r in out["load_response"] for c in ("input_plate", "output_plate"))
+                          for w in ("measured", "fitted"))
     gb, _ = gj.load_gearbox(rig.load_manifest(ph.MANIFEST).gearbox)
     e10 = {j + 1: gear_tolerances(st, "pinion", 10)["F_rT"] / 2 for j, st in enumerate(gb.stages)}
     ecc = [f"{name}: {n} {v:.3g}" for name, f in out["variants"].items() for n, v in f["values"].items()
@@ -180,6 +188,16 @@ def page(out) -> list:
            f"fit leaves {lo:.2f}-{hi:.2f} dB. Letting any of these follow the load class cannot bring the joint fit "
            "to 3 dB, since the joint fit cannot do better than the two separate ones: a change of the model form "
            "has to lower the residual at a single load first.",
+           f"- The joint fit puts the Low class above the High one ({j['values']['load_nm[Low]']:.3g} against "
+           f"{j['values']['load_nm[High]']:.3g} N m). With tight load priors in the named order (High "
+           f"{ORDERED_LOADS['High'][1]:g} +- {ORDERED_LOADS['High'][2]:g}, Low {ORDERED_LOADS['Low'][1]:g} +- "
+           f"{ORDERED_LOADS['Low'][2]:g} N m) it ends at High {od['values']['load_nm[High]']:.3g} "
+           f"({(od['values']['load_nm[High]'] - ORDERED_LOADS['High'][1]) / ORDERED_LOADS['High'][2]:+.1f} sd) "
+           f"and Low {od['values']['load_nm[Low]']:.3g} N m "
+           f"({(od['values']['load_nm[Low]'] - ORDERED_LOADS['Low'][1]) / ORDERED_LOADS['Low'][2]:+.1f} sd), "
+           f"{od['rms_db']:.2f} dB: in this model the data ask for more load in the Low runs. Of the measured "
+           f"High - Low of the harmonics in section 2, {n_fall} of {2 * len(out['load_response'])} are negative; "
+           f"the joint fit's model, with its High load below the Low one, makes {n_fit_fall} of them negative.",
            f"- A sensor axis off the line of action leaves {min(ax):.2f}-{max(ax):.2f} dB against {j['rms_db']:.2f}.",
            "- Pinion eccentricities beyond ISO 1328-1's runout tolerance at grade 10 (e = F_r / 2: "
            f"{e10[1]:.1f} and {e10[2]:.1f} um for the two pinions), in um: {'; '.join(ecc) or 'none'}. The joint "
@@ -258,6 +276,8 @@ def main(argv=None):
     variants = {}
     for ld in ("High", "Low"):
         variants[f"{ld} runs alone"] = _fit(man, [r for r in runs if r.load == ld], args.max_iter, prog)[2]
+    variants["loads in the named order"] = _fit(dataclasses.replace(man, loads=ORDERED_LOADS), runs, args.max_iter,
+                                                prog)[2]
     for k, deg in AXES.items():
         variants[f"sensor axis {k}"] = _fit(_with_axis(man, deg), runs, args.max_iter, prog)[2]
     out = {"joint": joint, "variants": variants, "load_response": load_response(rows),
