@@ -230,9 +230,11 @@ def _breakage():
     return read, write
 
 
-def _errors(gear: str, field: str):
+def _errors(gear: str, field: str, mean: bool = False):
     """A field of the `GearErrors` of the pinion or gear (`gearjax.model.errors`); a gear
-    without errors reads 0 and gets exact-gear errors with this field set."""
+    without errors reads 0 and gets exact-gear errors with this field set. `mean`: the
+    mean over the teeth of a per-tooth field (`profile_slope`, `lead_slope`), set by moving
+    every tooth's value by the same amount (each tooth keeps its departure from the mean)."""
     from .model.errors import GearErrors
 
     attr = "errors_p" if gear == "pinion" else "errors_g"
@@ -240,7 +242,7 @@ def _errors(gear: str, field: str):
     def read(j):
         def r(gb, op):
             e = getattr(gb.stages[j], attr)
-            return 0.0 if e is None else getattr(e, field)
+            return 0.0 if e is None else (jnp.mean(getattr(e, field)) if mean else getattr(e, field))
         return r
 
     def write(js):
@@ -249,37 +251,9 @@ def _errors(gear: str, field: str):
                 st = gb.stages[j]
                 e = getattr(st, attr)
                 e = GearErrors(z=st.z_p if gear == "pinion" else st.z_g) if e is None else e
-                e = e.replace(**{field: v})
-                gb = eqx.tree_at(lambda g: getattr(g.stages[j], attr), gb, e, is_leaf=lambda x: x is None)
-            return gb, op
-        return w
-
-    return read, write
-
-
-def _errors_mean(gear: str, field: str):
-    """The mean over the teeth of a per-tooth field of the pinion's or gear's `GearErrors`
-    (`profile_slope`, `lead_slope`): read as the mean, set by moving every tooth's value
-    by the same amount (each tooth keeps its departure from the mean); a gear without
-    errors reads 0 and gets exact-gear errors with every tooth at the value."""
-    from .model.errors import GearErrors
-
-    attr = "errors_p" if gear == "pinion" else "errors_g"
-
-    def read(j):
-        def r(gb, op):
-            e = getattr(gb.stages[j], attr)
-            return 0.0 if e is None else jnp.mean(getattr(e, field))
-        return r
-
-    def write(js):
-        def w(gb, op, v):
-            for j in js:
-                st = gb.stages[j]
-                e = getattr(st, attr)
-                e = GearErrors(z=st.z_p if gear == "pinion" else st.z_g) if e is None else e
-                a = getattr(e, field)
-                e = e.replace(**{field: a - jnp.mean(a) + v})
+                if mean:
+                    v_j = getattr(e, field) - jnp.mean(getattr(e, field)) + v
+                e = e.replace(**{field: v_j if mean else v})
                 gb = eqx.tree_at(lambda g: getattr(g.stages[j], attr), gb, e, is_leaf=lambda x: x is None)
             return gb, op
         return w
@@ -492,20 +466,20 @@ _STAGE = {
     "profile_slope_mean_pinion_um": dict(description="mean profile slope deviation f_Ham of the pinion's teeth (sets "
                                          "the mean of profile_slope_pinion_um; each tooth keeps its departure from it)",
                                          unit="um", lo=-1000.0, hi=1000.0, scale=1e-6,
-                                         acc=lambda: _errors_mean("pinion", "profile_slope"), fit="linear",
+                                         acc=lambda: _errors("pinion", "profile_slope", True), fit="linear",
                                          determined_se=1.0),
     "profile_slope_mean_gear_um": dict(description="mean profile slope deviation f_Ham of the gear's teeth (sets the "
                                        "mean of profile_slope_gear_um)", unit="um", lo=-1000.0, hi=1000.0, scale=1e-6,
-                                       acc=lambda: _errors_mean("gear", "profile_slope"), fit="linear",
+                                       acc=lambda: _errors("gear", "profile_slope", True), fit="linear",
                                        determined_se=1.0),
     "lead_slope_mean_pinion_um": dict(description="mean helix slope deviation f_Hbm of the pinion's teeth (sets the "
                                       "mean of lead_slope_pinion_um; each tooth keeps its departure from it)",
                                       unit="um", lo=-1000.0, hi=1000.0, scale=1e-6,
-                                      acc=lambda: _errors_mean("pinion", "lead_slope"), fit="linear",
+                                      acc=lambda: _errors("pinion", "lead_slope", True), fit="linear",
                                       determined_se=1.0),
     "lead_slope_mean_gear_um": dict(description="mean helix slope deviation f_Hbm of the gear's teeth (sets the mean "
                                     "of lead_slope_gear_um)", unit="um", lo=-1000.0, hi=1000.0, scale=1e-6,
-                                    acc=lambda: _errors_mean("gear", "lead_slope"), fit="linear", determined_se=1.0),
+                                    acc=lambda: _errors("gear", "lead_slope", True), fit="linear", determined_se=1.0),
     "wear_factor_pinion": dict(description="factor on the pinion wear depth of each tooth (a list of z values, "
                                "default 1)", unit="-", kind="teeth"),
     "wear_factor_gear": dict(description="factor on the gear wear depth of each tooth (a list of z values, default 1)",
