@@ -251,9 +251,8 @@ def _errors(gear: str, field: str, mean: bool = False):
                 st = gb.stages[j]
                 e = getattr(st, attr)
                 e = GearErrors(z=st.z_p if gear == "pinion" else st.z_g) if e is None else e
-                if mean:
-                    v_j = getattr(e, field) - jnp.mean(getattr(e, field)) + v
-                e = e.replace(**{field: v_j if mean else v})
+                a = getattr(e, field)
+                e = e.replace(**{field: a - jnp.mean(a) + v if mean else v})
                 gb = eqx.tree_at(lambda g: getattr(g.stages[j], attr), gb, e, is_leaf=lambda x: x is None)
             return gb, op
         return w
