@@ -284,9 +284,11 @@ def results_page(p, res, rep, holdouts, sev, seconds, times):
         md.append(f"| {lab} | {len(d)} | {np.mean(d):+.2f} | {np.std(d):.2f} |")
     md += ["", "A model in which a load class shifts every line by one factor can at best leave half that sd as its "
            "RMS residual; the model's lines must follow the load line by line to do better.", "",
-           "`calibration/phm09_limits.py` (results/phm09_limits.md) tries three changes of the model form against "
+           "`calibration/phm09_limits.py` (results/phm09_limits.md) tries changes of the model form against "
            "this (each load class fitted alone, another sensor axis, the floor between the lines as evidence of the "
-           "transfer path) and fits the fault severities to the sidebands of the faulty gear's mesh only.", ""]
+           "transfer path; with the physics held, looser and stiffer transfer paths and a sensor reading a fitted mix "
+           "of the bearing forces) and fits the fault severities to the sidebands of the faulty gear's mesh only.",
+           ""]
     return md
 
 

@@ -1,4 +1,4 @@
-"""What limits the PHM 2009 healthy fit: three changes of the model form, tried and measured.
+"""What limits the PHM 2009 healthy fit: changes of the model form, tried and measured.
 
 The healthy joint fit of `phm09_helical.py` leaves 6.8 dB RMS (target 3 dB). This script
 asks whether the model form the fit assumes is what stops it, one assumption at a time,
@@ -32,13 +32,24 @@ and iterations as `phm09_helical.py`):
    condition-monitoring engineer reads, so that the lines a rebuild changes for other
    reasons do not enter.
 
+5. **Freedoms beyond the physics, with the physics held.** With every gearbox parameter
+   and load at the joint fit, the bearing forces are simulated once
+   (`RigProblem.bearing_force_phasors`) and two parts of the measurement model are made
+   more flexible, each scored on the fit and on leave-one-speed-out predictions (the
+   freedom refitted on two speeds, the physics still held): the transfer path, over
+   `KNOTS` x `SMOOTHNESS_DB` (knots and the sd of its second differences); and the sensor,
+   reading besides its own body's `y` a fitted real-weighted sum of more bearing-force
+   components (`MIXES`: the other bodies' `y`, or all 12), a retaining plate that feels
+   every bearing of the housing, in phase or in antiphase.
+
 It also sets the data's response to the load class beside the model's, per channel: the
 change High - Low of each harmonic detected in both runs, and its difference between the
 two channels (a transfer path shared by the load classes cancels from both).
 
 Writes `results/phm09_limits.{json,md}`. Run: `python calibration/phm09_limits.py` (about
-15 minutes in one run on the 2-core development machine; the time is in the page's title). The
-recordings are read from `../shared/data/phm09-helical/`.
+17 minutes on the 2-core development machine: the page's title has the time of the run
+without study 5, 14.8 min, and section 5 its own, 108 s); `--only-held-physics` runs study 5
+alone from the joint fit stored in the JSON and adds it there (2.5 min with the measuring). The recordings are read from `../shared/data/phm09-helical/`.
 """
 
 from __future__ import annotations
@@ -54,8 +65,10 @@ import numpy as np
 import phm09_helical as ph
 
 import gearjax as gj
+from gearjax._progress import progress_bar
 from gearjax.files.recording import load_recording
 from gearjax.model.errors import gear_tolerances
+from gearjax.model.gearbox import TRANSLATION_NAMES
 from gearjax.workflows import rig
 
 HERE = Path(__file__).resolve().parent
@@ -78,6 +91,111 @@ def _fit(man, runs, max_iter, progress):
                                   for i, c in enumerate(p.channels)},
            "prior_z": {n: (res.values[n] - m) / sd for n, (m, sd) in p.priors.items()}}
     return p, res, out
+
+
+KNOTS = (4, 6, 8, 12, 16)  # transfer-path knots over the lines' band (phm09_helical.py: 8)
+SMOOTHNESS_DB = (1.0, 3.0, 10.0, 30.0)  # sd of each second difference (phm09_helical.py: 3 dB)
+BODIES = ("p1", "g1", "p2", "g2")
+MIXES = {"the other bodies' y": [f"y_{b}" for b in BODIES],
+         "all 12 components": [f"{a}_{b}" for b in BODIES for a in "xyz"]}
+
+
+def _held_la(p, q, Z, Wc):
+    """ln model amplitudes (N,) of problem q's targets from the joint problem p's phasors Z
+    (S, 12, L) and channel weights Wc (C, 12)."""
+    assert q.specs == p.specs
+    si = np.array([p.sim_keys.index(q.sim_keys[s]) for s in q.sim_index])
+    return np.log(np.abs(np.sum(Z[si, :, q.spec_index] * Wc[q.channel_index], axis=1)) + 1e-300)
+
+
+def _held_res(q, la, g=None):
+    """dB residuals (N,) of q's targets at ln amplitudes la, the transfer path solved (or g),
+    upper bounds counting only where exceeded; and the ln-gains."""
+    g = q.solve_transfer(la) if g is None else g
+    r = rig.DB * (la + np.sum(q.W * np.asarray(g).reshape(len(q.channels), -1)[q.channel_index], axis=1)) - q.ref_db
+    return np.where(~q.upper | (r > 0), r, 0.0), g
+
+
+def _rms(q, r):
+    return float(np.sqrt(np.mean(r[~q.upper] ** 2)))
+
+
+def _fit_mix(p, q, Z, comps, starts, seed=0):
+    """The real weights on `comps` of each channel (its own `force` held), fitted to q's
+    lines by Levenberg-Marquardt from zero and `starts - 1` random starts (sd 1); the
+    transfer path solved at every trial. **Returns** (Wc, weights by channel and component)."""
+    from scipy.optimize import least_squares
+
+    base = p._Wc
+    free = [(c, TRANSLATION_NAMES.index(n)) for c in range(len(p.channels)) for n in comps
+            if base[c, TRANSLATION_NAMES.index(n)] == 0]
+
+    def W_of(x):
+        W = base.copy()
+        for k, (c, i) in enumerate(free):
+            W[c, i] = x[k]
+        return W
+
+    def f(x):
+        return _held_res(q, _held_la(p, q, Z, W_of(x)))[0] / q.uncertainty_db
+
+    rng, best = np.random.default_rng(seed), None
+    for s in range(starts):
+        o = least_squares(f, np.zeros(len(free)) if s == 0 else rng.normal(0.0, 1.0, len(free)), method="lm",
+                          max_nfev=200 * (len(free) + 1))
+        best = o if best is None or o.cost < best.cost else best
+    W = W_of(best.x)
+    return W, {p.channels[c].name: {TRANSLATION_NAMES[i]: float(W[c, i]) for _, i in free if _ == c}
+               for c in range(len(p.channels))}
+
+
+def held_physics(man, runs, p, theta, progress) -> dict:
+    """Study 5 (module docstring): `p` the joint problem, `theta` its fit."""
+    Z = p.bearing_force_phasors(theta)
+    speeds = sorted({r.speed_hz for r in runs})
+
+    def split(s, **kw):  # the joint problem's knots unless kw has others, as phm09_helical.py's hold-outs
+        kw = {"transfer": p.transfer, **kw}
+        fit = ph.healthy_problem(man, [r for r in runs if r.speed_hz != s], **kw)
+        held = ph.healthy_problem(man, [r for r in runs if r.speed_hz == s], transfer=fit.transfer,
+                                  **{k: v for k, v in kw.items() if k != "transfer"})
+        return fit, held
+
+    transfer = []
+    bar = progress_bar(progress, len(KNOTS) * len(SMOOTHNESS_DB), "transfer paths")
+    for K in KNOTS:
+        for sd in SMOOTHNESS_DB:
+            kw = dict(transfer=rig.TransferPath.spanning(p.frequency, n_knots=K), smoothness_db=sd)
+            q = ph.healthy_problem(man, runs, **kw)
+            row = {"knots": K, "smoothness_db": sd, "fit_rms_db": _rms(q, _held_res(q, _held_la(p, q, Z, p._Wc))[0]),
+                   "holdout_rms_db": {}}
+            for s in speeds:
+                fit, held = split(s, **kw)
+                g = fit.solve_transfer(_held_la(p, fit, Z, p._Wc))
+                row["holdout_rms_db"][f"{s:g}"] = _rms(held, _held_res(held, _held_la(p, held, Z, p._Wc), g)[0])
+            transfer.append(row)
+            bar.update(1)
+    bar.close()
+    mixes = {"own y only (as phm09_helical.py)": {"fit_rms_db": _rms(p, _held_res(p, _held_la(p, p, Z, p._Wc))[0]),
+                                                   "holdout_rms_db": {}, "weights": {}}}
+    for s in speeds:
+        fit, held = split(s)
+        g = fit.solve_transfer(_held_la(p, fit, Z, p._Wc))
+        mixes["own y only (as phm09_helical.py)"]["holdout_rms_db"][f"{s:g}"] = _rms(
+            held, _held_res(held, _held_la(p, held, Z, p._Wc), g)[0])
+    for name, comps in MIXES.items():
+        t = time.perf_counter()
+        starts = 6 if len(comps) <= 4 else 3
+        W, weights = _fit_mix(p, p, Z, comps, starts)
+        row = {"fit_rms_db": _rms(p, _held_res(p, _held_la(p, p, Z, W))[0]), "weights": weights, "holdout_rms_db": {}}
+        for s in speeds:
+            fit, held = split(s)
+            Wf, _ = _fit_mix(p, fit, Z, comps, starts)
+            g = fit.solve_transfer(_held_la(p, fit, Z, Wf))
+            row["holdout_rms_db"][f"{s:g}"] = _rms(held, _held_res(held, _held_la(p, held, Z, Wf), g)[0])
+        row["seconds"] = time.perf_counter() - t
+        mixes[name] = row
+    return {"transfer": transfer, "mixes": mixes}
 
 
 def _with_axis(man, deg):
@@ -251,6 +369,46 @@ def page(out) -> list:
     md += ["", f"{len(sep)} of the {len(br)} breakage fits lie 2 standard errors above the baseline "
            "(" + ", ".join(f"{x['case']} {x['speed_hz']:g} Hz" for x in sep) + "); fitting the signature alone "
            "does not separate the faults from the healthy build at every speed either.", ""]
+    if "held_physics" in out:
+        md += held_physics_page(out["held_physics"], out["joint"])
+    return md
+
+
+def held_physics_page(hp, joint) -> list:
+    speeds = list(hp["mixes"]["own y only (as phm09_helical.py)"]["holdout_rms_db"])
+    md = ["## 5. Freedoms beyond the physics, with the physics held", "",
+          f"({hp['seconds']:.0f} s.) Every gearbox parameter and load held at the joint fit; the bearing forces "
+          "simulated once. Fit: RMS "
+          "residual of the detected lines, the transfer path (and the sensor's weights) fitted to all six runs. "
+          "Held out: the same refitted to the runs of the two other speeds and the held speed predicted (the knots "
+          "over the band of all six runs, as in phm09_helical.py's hold-outs). The held physics was fitted to all six "
+          "runs, so a held-out figure here is not a prediction: it scores how well the freedom carries from two "
+          "speeds to the third.", "",
+          "Transfer path (phm09_helical.py: 8 knots, 3 dB):", "",
+          "| knots | sd of second differences (dB) | fit RMS (dB) | " + " | ".join(f"held out {s} Hz (dB)" for s in speeds)
+          + " |", "|---" * (3 + len(speeds)) + "|"]
+    for r in hp["transfer"]:
+        md.append(f"| {r['knots']} | {r['smoothness_db']:g} | {r['fit_rms_db']:.2f} | "
+                  + " | ".join(f"{r['holdout_rms_db'][s]:.2f}" for s in speeds) + " |")
+    md += ["", "The sensor's reading (each channel its own body's y, weight 1, plus fitted real weights):", "",
+           "| sensor | fit RMS (dB) | " + " | ".join(f"held out {s} Hz (dB)" for s in speeds) + " | fitted weights |",
+           "|---" * (3 + len(speeds)) + "|"]
+    for name, r in hp["mixes"].items():
+        w = "; ".join(f"{c}: " + ", ".join(f"{k} {v:+.3g}" for k, v in ws.items()) for c, ws in r["weights"].items())
+        md.append(f"| {name} | {r['fit_rms_db']:.2f} | " + " | ".join(f"{r['holdout_rms_db'][s]:.2f}" for s in speeds)
+                  + f" | {w or '-'} |")
+    fits = [r["fit_rms_db"] for r in hp["transfer"]]
+    held = [max(r["holdout_rms_db"].values()) for r in hp["transfer"]]
+    mixes = [r["fit_rms_db"] for r in hp["mixes"].values()]
+    md += ["", f"- Over {len(fits)} transfer paths from {min(r['knots'] for r in hp['transfer'])} to "
+           f"{max(r['knots'] for r in hp['transfer'])} knots, stiff to loose, the fit leaves {min(fits):.2f}-"
+           f"{max(fits):.2f} dB against the joint fit's {joint['rms_db']:.2f} (worst held-out speed "
+           f"{min(held):.2f}-{max(held):.2f} dB): the smooth path is not what the fit lacks, and a looser one "
+           "predicts worse.",
+           f"- A sensor that reads a fitted mix of the bearing forces leaves {min(mixes):.2f}-{max(mixes):.2f} dB, "
+           "the mix of all 12 components with weights of a size no retaining plate would give: the sensor's "
+           "reading is not what the fit lacks either. What it lacks is in the simulated lines themselves: their "
+           "pattern over speed and load (sections 1 and 2).", ""]
     return md
 
 
@@ -260,13 +418,20 @@ def main(argv=None):
     ap.add_argument("--severity-iter", type=int, default=6, help="iterations of each severity fit")
     ap.add_argument("--out", type=Path, default=HERE / "results")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--only-held-physics", action="store_true",
+                    help="run study 5 alone from the joint fit in the stored JSON and add it there")
     args = ap.parse_args(argv)
     prog = not args.no_progress
     t0 = time.perf_counter()
     man = rig.load_manifest(ph.MANIFEST)
+    if args.only_held_physics:
+        return only_held_physics(man, args.out, prog)
     every = rig.measure(man, progress=prog)
     runs = [r for r in every if r.case == "healthy"]
     p, res, joint = _fit(man, runs, args.max_iter, prog)
+    t = time.perf_counter()
+    held = held_physics(man, runs, p, res.theta, prog)
+    held["seconds"] = time.perf_counter() - t
     signature = {}
     for name, cases, stage in (("breakage_severity_2", ("chipped", "broken"), 2), ("runout_pinion_um_1", ("bent",), 1)):
         signature[name] = [x for case in cases for x in ph.severity_fits(
@@ -282,13 +447,32 @@ def main(argv=None):
         variants[f"sensor axis {k}"] = _fit(_with_axis(man, deg), runs, args.max_iter, prog)[2]
     out = {"joint": joint, "variants": variants, "load_response": load_response(rows),
            "floor_evidence": floor_evidence(runs, rows, floor_spectra(man, runs)), "signature_severities": signature,
-           "healthy_runout_pinion_um_1": baseline["runout_pinion_um_1"]}
+           "healthy_runout_pinion_um_1": baseline["runout_pinion_um_1"], "held_physics": held}
     out["seconds"] = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "phm09_limits.json").write_text(json.dumps(out, indent=1))
     md = page(out)
     (args.out / "phm09_limits.md").write_text("\n".join(md))
     print("\n".join(md))
+
+
+def only_held_physics(man, out_dir, progress):
+    """Study 5 from the joint fit stored in `out_dir`/phm09_limits.json (its values give
+    theta exactly), added to that JSON and page; the page's time stays the stored run's."""
+    path = out_dir / "phm09_limits.json"
+    out = json.loads(path.read_text())
+    runs = [r for r in rig.measure(man, select=lambda e: e["case"] == "healthy", progress=progress)]
+    p = ph.healthy_problem(man, runs)
+    v = out["joint"]["values"]
+    theta = np.array([q.to_theta(v[q.name]) for q in p._params] + [math.log(v[f"load_nm[{c}]"]) for c in p.load_classes]
+                     + [0.0] * p.n_transfer)
+    t = time.perf_counter()
+    out["held_physics"] = held_physics(man, runs, p, theta, progress)
+    out["held_physics"]["seconds"] = time.perf_counter() - t
+    path.write_text(json.dumps(out, indent=1))
+    md = page(out)
+    (out_dir / "phm09_limits.md").write_text("\n".join(md))
+    print("\n".join(held_physics_page(out["held_physics"], out["joint"])))
 
 
 if __name__ == "__main__":

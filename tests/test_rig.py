@@ -37,6 +37,20 @@ def test_steady_lines_exact_over_whole_periods_under_jit_and_vmap():
     np.testing.assert_allclose(np.asarray(v[1]), 2 * np.asarray(a), rtol=1e-12, atol=1e-12)
 
 
+def test_steady_phasors_give_amplitude_and_phase_under_jit():
+    fs, n = 5000.0, 1000
+    t = np.arange(n) / fs
+    x = np.stack([0.7 * np.cos(2 * np.pi * 200 * t + 0.4) + 0.2, -3e-3 * np.sin(2 * np.pi * 210 * t)], axis=1)
+    f = jnp.array([200.0, 210.0, 190.0])
+    z = np.asarray(jax.jit(rig.steady_phasors)(jnp.asarray(x), fs, f, 1000.0))  # (3 lines, 2 signals)
+    np.testing.assert_allclose(z[0, 0], 0.7 * np.exp(0.4j), rtol=1e-10)
+    np.testing.assert_allclose(z[1, 1], 3e-3 * np.exp(0.5j * np.pi), rtol=1e-10)  # -sin = cos(. + pi/2)
+    assert np.abs(z[2]).max() < 1e-12 and abs(z[1, 0]) < 1e-12 and abs(z[0, 1]) < 1e-12
+    for d in range(2):
+        np.testing.assert_allclose(np.abs(z[:2, d]), np.asarray(rig.steady_lines(jnp.asarray(x[:, d]), fs, f, 1000.0))[:2],
+                                   rtol=1e-12, atol=1e-15)
+
+
 def test_transfer_path_interpolates_in_log_frequency():
     tp = rig.TransferPath.spanning([100.0, 1000.0], n_knots=5, margin=1.0)
     np.testing.assert_allclose(tp.knots[[0, -1]], [100.0, 1000.0])
@@ -115,6 +129,26 @@ def test_jacobian_matches_finite_differences(synthetic, i):
     e[i] = STEPS[i]
     fd = (p.residuals_and_jacobian(th + e, False)[0] - p.residuals_and_jacobian(th - e, False)[0]) / (2 * STEPS[i])
     np.testing.assert_allclose(J[:, i], fd, rtol=2e-4, atol=2e-4 * np.abs(fd).max())
+
+
+@pytest.mark.slow
+def test_bearing_force_phasors_give_the_channel_lines(synthetic):
+    """The channel's line is abs of its force weights times the bearing-force phasors, and
+    another weighting reads another mix without a new simulation."""
+    from gearjax.model.gearbox import TRANSLATION_NAMES
+
+    p, truth, K = synthetic
+    Z = p.bearing_force_phasors(truth)
+    assert Z.shape == (len(p.sim_keys), 12, len(p.specs)) and np.iscomplexobj(Z)
+    la, failed = p._log_amplitudes(truth)
+    assert not bool(failed)
+    Zt = Z[p.sim_index, :, p.spec_index]  # (targets, 12)
+    mix = np.abs(np.sum(Zt * p._Wc[p.channel_index], axis=1))
+    np.testing.assert_allclose(mix, np.exp(np.asarray(la)), rtol=1e-9)
+    # another component (x, off the line of action) reads other lines
+    w = np.zeros(12)
+    w[TRANSLATION_NAMES.index("x_g2")] = 1.0
+    assert np.max(np.abs(np.log(np.abs(Zt @ w)) - np.asarray(la))) > 1e-3
 
 
 @pytest.mark.slow

@@ -272,6 +272,19 @@ def steady_lines(x, fs, f, n_window):
     return 2.0 * jnp.sqrt(re**2 + im**2 + 1e-300) / n_window
 
 
+def steady_phasors(x, fs, f, n_window):
+    """Complex amplitudes `A e^{i phi}` of the lines at frequencies `f` (Hz, (L,)) of the
+    signals `x` (n, D) over their first `n_window` samples, as `steady_lines` reads them
+    (rectangular window, mean removed; `abs` of a phasor is `steady_lines`' amplitude):
+    a line `A cos(2 pi f t + phi)` of the samples at t = k / fs gives `A e^{i phi}`.
+    **Returns** (L, D) complex."""
+    n = x.shape[0]
+    m = (jnp.arange(n) < n_window).astype(x.dtype)
+    xm = (x - jnp.sum(x * m[:, None], axis=0) / n_window) * m[:, None]
+    ph = 2 * jnp.pi * f[:, None] * (jnp.arange(n)[None, :] / fs)
+    return (2.0 / n_window) * (jnp.cos(ph) @ xm - 1j * (jnp.sin(ph) @ xm))
+
+
 @dataclasses.dataclass(frozen=True)
 class TransferPath:
     """Log-gain spline of each channel: `knots` (K,) Hz, log-spaced; `ln |G|` piecewise
@@ -451,6 +464,20 @@ class RigProblem:
         LA, failed = _lines(*self._sim_args(th), **self._static)
         return LA[self.sim_index, self.channel_index, self.spec_index], failed
 
+    def bearing_force_phasors(self, theta) -> np.ndarray:
+        """(S, 12, L) complex amplitudes (N) of the 12 bearing-force components
+        (`TRANSLATION_NAMES`) at every simulation (`sim_keys`) and line spec (`specs`), read
+        over the same window as the channels (`steady_phasors`). A channel's model line is
+        `abs` of the weighted sum of these with its `force` weights, so a sensor that reads
+        another mix of the bearing forces can be tried without simulating again. Raises
+        RuntimeError when a simulation failed."""
+        args = self._sim_args(theta)[:-1]
+        Z, failed = _phasors(*args, **self._static)
+        if bool(failed):
+            raise RuntimeError("a simulation of this problem failed at these parameters (diverged or ran out of steps); "
+                               "move the stiffness or damping back into a stable range")
+        return np.asarray(Z)
+
     def _sim_args(self, theta):
         th = jnp.asarray(theta)
         log_t = th[self.n_phys:self.n_sim] if self.fit_loads else jnp.log(self.load_torques(th))
@@ -623,9 +650,11 @@ def _gearbox_at(gearbox, names, theta_phys):
     return gb
 
 
-def _lines_impl(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times):
-    """(S, C, L) ln line amplitudes of every simulation, channel and line spec, and whether
-    a simulation failed. Module level, so problems of one structure share its compilation."""
+def _simulated_lines(theta_phys, log_loads, gearbox, speed, oil, sim_class, names, specs, times, read):
+    """`read(F, fs, f, n_window)` of every simulation (vmapped), F (n, 12) its bearing forces
+    on the bodies, f (L,) the frequencies of the line specs and n_window the samples of the
+    largest integer number of intermediate-shaft revolutions; and whether a simulation
+    failed."""
     duration, settle, dt, fs = times
     gb = _gearbox_at(gearbox, names, theta_phys)
     ops = OperatingPoint(speed, jnp.exp(log_loads)[sim_class], oil)
@@ -638,20 +667,37 @@ def _lines_impl(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names
         r = simulate(gb, op, duration=duration, settle=settle, dt=dt, fs=fs, adjoint="forward", throw=False,
                      form="fused", sensor_filter="none")
         F = r.q[:, 6:] * kb + r.v[:, 6:] * cb  # (n, 12) bearing forces on the bodies
-        x = F @ Wc.T  # (n, C)
         fm, fsh = r.mesh_frequency, r.shaft_frequency
         pin_shaft = jnp.stack([fsh[0], fsh[1]])
         f = sp[:, 1] * fm[sp[:, 0] - 1] + sp[:, 2] * pin_shaft[sp[:, 0] - 1]
         n_rev = jnp.floor(duration * fsh[1] + 1e-9)
         n_win = jnp.round(n_rev / fsh[1] * r.fs)
-        A = jax.vmap(lambda xc: steady_lines(xc, r.fs, f, n_win), in_axes=1)(x)  # (C, L)
-        return jnp.log(A), r.status
+        return read(F, r.fs, f, n_win), r.status
 
-    LA, status = jax.vmap(one)(ops)
-    return LA, jnp.any(status != 0)
+    out, status = jax.vmap(one)(ops)
+    return out, jnp.any(status != 0)
+
+
+def _lines_impl(theta_phys, log_loads, gearbox, speed, oil, sim_class, Wc, names, specs, times):
+    """(S, C, L) ln line amplitudes of every simulation, channel and line spec, and whether
+    a simulation failed. Module level, so problems of one structure share its compilation."""
+
+    def read(F, fs, f, n_win):
+        x = F @ Wc.T  # (n, C)
+        return jnp.log(jax.vmap(lambda xc: steady_lines(xc, fs, f, n_win), in_axes=1)(x))  # (C, L)
+
+    return _simulated_lines(theta_phys, log_loads, gearbox, speed, oil, sim_class, names, specs, times, read)
 
 
 _lines = jax.jit(_lines_impl, static_argnames=("names", "specs", "times"))
+
+
+@functools.partial(jax.jit, static_argnames=("names", "specs", "times"))
+def _phasors(theta_phys, log_loads, gearbox, speed, oil, sim_class, names, specs, times):
+    """(S, 12, L) complex phasors of the 12 bearing forces at every simulation and line spec
+    (`RigProblem.bearing_force_phasors`), read as `_lines_impl` reads the channels."""
+    return _simulated_lines(theta_phys, log_loads, gearbox, speed, oil, sim_class, names, specs, times,
+                            lambda F, fs, f, n_win: steady_phasors(F, fs, f, n_win).T)
 
 
 @functools.partial(jax.jit, static_argnames=("names", "specs", "times", "fit_loads"))
