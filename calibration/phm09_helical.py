@@ -234,10 +234,15 @@ def results_page(p, res, rep, holdouts, sev, seconds, times):
            "Fit the healthy runs of two speeds, predict both load classes and channels of the third. Naive: the "
            "measured amplitude of the same line at the nearest fitted speed (same load class and channel).", "",
            "| held-out speed | lines | fit RMS (dB) | prediction RMS (dB) | naive RMS (dB) | helix (deg): grid best, "
-           "fitted |", "|---|---|---|---|---|---|"]
+           "fitted | prediction sd (dB) | detected held-out lines within 2 sd |", "|---|---|---|---|---|---|---|---|"]
     for s, h in holdouts.items():
+        sd = [ln["sd_db"] for ln in h["lines"] if ln["detected"]]
         md.append(f"| {s} Hz | {h['n_lines']} | {h['fit_rms_db']:.2f} | {h['rms_db']:.2f} | {h['naive_rms_db']:.2f} | "
-                  f"{h['grid_best']:.2f}, {h['values']['helix_angle_deg']:.2f} |")
+                  f"{h['grid_best']:.2f}, {h['values']['helix_angle_deg']:.2f} | {min(sd):.2f}-{max(sd):.2f} | "
+                  f"{100 * h['within_2sd']:.0f} % |")
+    md += ["", "Prediction sd: the fit's residual sd over its detected lines, carried to each predicted line with "
+           "the parameters' and transfer path's uncertainty (`rig.prediction_sd_db`); for a model whose misfit "
+           "were random, 95 % of the held-out lines would lie within 2 sd."]
     md += ["", "## Fault severities relative to the healthy fit", "",
            "Every healthy value held (gearbox, loads, transfer paths); one parameter fitted per case and speed to "
            "its two runs (both load classes, both channels), relative to the healthy fit: each line's target is the "

@@ -354,6 +354,11 @@ def cmd_calibrate_rig(args):
         print(f"held out {hold[0]} = {hold[1]}: RMS prediction error {h['rms_db']:.2f} dB over {h['n_lines']} "
               f"detected lines; the naive predictor (nearest fitted {'speed' if hold[0] == 'speed' else 'run'}'s "
               f"measured amplitude) {h['naive_rms_db']:.2f} dB")
+        sd = np.array([ln["sd_db"] for ln in h["lines"] if ln["detected"]])
+        if sd.size and np.all(np.isfinite(sd)):
+            print(f"prediction sd {sd.min():.2f}-{sd.max():.2f} dB (the fit's residual sd {h['fit_residual_sd_db']:.2f} "
+                  f"dB with the parameters' uncertainty); {100 * h['within_2sd']:.0f} % of the detected held-out lines "
+                  "lie within 2 sd")
     if args.json:
         with open(args.json, "w") as f:
             f.write(_dumps(rep, indent=1))

@@ -171,6 +171,31 @@ def test_fit_recovers_known_values_and_predicts_its_own_lines(synthetic):
     np.testing.assert_allclose(got, 2 * res.model, rtol=1e-9)
     with pytest.raises(ValueError, match="load classes \\['B'\\] were not fitted"):
         rig.predict(p, res.theta, [dataclasses.replace(p.runs[0], load="B")])
+    # the prediction's spread on the fitted runs themselves: s^2 (1 + h_i), h_i the leverage
+    # of line i, which lies in [0, 1] and sums to at most the number of coordinates only if
+    # the model's Jacobian and the fit's covariance belong together; an exact fit leaves no
+    # misfit, so s is the line uncertainty
+    s, sd = rig.prediction_sd_db(p, res, p.runs)
+    assert s == pytest.approx(p.uncertainty_db)
+    h = (sd / s) ** 2 - 1.0
+    n = p.n_sim + p.n_transfer
+    assert np.all(h > 0) and np.all(h <= 1.0 + 1e-9)
+    assert p.n_sim < h.sum() <= n + 1e-9
+    rep = rig.holdout_report(p, res, p.runs)
+    assert rep["within_2sd"] == 1.0 and rep["fit_residual_sd_db"] == pytest.approx(s)
+    np.testing.assert_allclose([ln["sd_db"] for ln in rep["lines"]], sd, rtol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("i", [0, 2], ids=["stiffness", "knot-0"])
+def test_model_db_jacobian_matches_finite_differences(synthetic, i):
+    p, truth, K = synthetic
+    th = truth + np.concatenate([[0.2, -0.3], 0.1 * np.ones(K)])
+    J = p.model_db_jacobian(th)
+    e = np.zeros_like(th)
+    e[i] = 1e-5
+    fd = (p.model_db(th + e)[0] - p.model_db(th - e)[0]) / 2e-5
+    np.testing.assert_allclose(J[:, i], fd, rtol=2e-4, atol=2e-4 * np.abs(fd).max())
 
 
 @pytest.mark.slow

@@ -498,6 +498,19 @@ class RigProblem:
         lg = jnp.sum(jnp.asarray(self.W) * g[self.channel_index], axis=1)
         return np.asarray(DB * (la + lg)), bool(failed)
 
+    def model_db_jacobian(self, theta) -> np.ndarray:
+        """(N, n) derivative of `model_db` at every target over theta's coordinates
+        (registry coordinates, ln load torques, ln-gain knots; the fitted ones only)."""
+        th = jnp.asarray(theta, dtype=float)
+        J = np.zeros((len(self.amplitude), self.n_sim + self.n_transfer))
+        if self.n_sim:
+            J[:, :self.n_sim] = DB * np.asarray(self._jit_jac(th))
+        if self.fit_transfer:
+            K = len(self.transfer.knots)
+            cols = self.n_sim + self.channel_index[:, None] * K + np.arange(K)[None, :]
+            J[np.arange(len(J))[:, None], cols] = DB * self.W
+        return J
+
     def amplitudes(self, theta):
         """Model amplitudes (signal units) at every target."""
         db, failed = self.model_db(theta)
@@ -719,7 +732,9 @@ class RigResult:
     the data, holds the value), `at_bound` (by name), `transfer_db` (C, K) and
     `transfer_se_db` (C, K), `residuals_db` (per target, model - measured; 0 for an upper
     bound the model respects), `model` (amplitudes), `loss`, `iterations`, `history`,
-    `condition`, `message`, `grid` (the start grid's table, `grid_start`, or None)."""
+    `condition`, `message`, `grid` (the start grid's table, `grid_start`, or None),
+    `covariance` (n, n) of theta's coordinates for the line uncertainty the problem
+    assumes (`calibrate.covariance`; None for a result built by hand)."""
 
     theta: np.ndarray
     values: dict
@@ -737,6 +752,7 @@ class RigResult:
     condition: float
     message: str
     grid: dict | None = None
+    covariance: np.ndarray | None = None
 
     def rms_db(self, problem, detected_only: bool = True) -> float:
         m = ~problem.upper if detected_only else np.ones(len(self.residuals_db), bool)
@@ -957,7 +973,7 @@ def _result(problem, theta, res, J, history, iterations):
     if bad:
         warnings.warn(msg, stacklevel=4)
     return RigResult(np.asarray(theta), vals, se, determined, prior_held, at_bound, DB * g, DB * g_se, resid,
-                     10 ** (model_db / 20), loss, iterations, history, cond, msg)
+                     10 ** (model_db / 20), loss, iterations, history, cond, msg, covariance=cov)
 
 
 def predict(problem: RigProblem, theta, runs) -> np.ndarray:
@@ -975,6 +991,30 @@ def predict(problem: RigProblem, theta, runs) -> np.ndarray:
                                   jnp.asarray(theta))).tolist())),
                               transfer_values=np.asarray(problem.ln_gains(jnp.asarray(theta))))
     return other, other.amplitudes(np.asarray(theta)[:problem.n_phys])
+
+
+def prediction_sd_db(problem: RigProblem, result: RigResult, runs) -> tuple:
+    """The standard deviation (dB) of the fitted model's prediction of each line of `runs`
+    (the targets of `predict`'s problem, in its order), as a regression's prediction
+    interval: `s^2 (1 + g C g^T / sigma^2)`, with `g` the derivative of the line's model dB
+    over the fitted coordinates (`RigProblem.model_db_jacobian`), `C` the fit's covariance
+    (`result.covariance`, for the line uncertainty sigma = `uncertainty_db`) and `s^2` the
+    fit's residual variance over its detected lines, `sum r^2 / (N - n)` (n the fitted
+    coordinates; at least sigma^2). The residual variance is the misfit the model leaves on
+    the lines it was fitted to (model form and measurement alike), carried to every
+    predicted line. **Returns** `(s (dB), sd (N,) dB)`."""
+    if result.covariance is None:
+        raise ValueError("result.covariance is None: a prediction's spread needs the covariance fit_rig returns")
+    det = ~problem.upper
+    n = problem.n_sim + problem.n_transfer
+    if det.sum() <= n:
+        raise ValueError(f"the fit has {int(det.sum())} detected lines for {n} coordinates: no residual variance to "
+                         "carry to a prediction")
+    s2 = max(float(np.sum(result.residuals_db[det] ** 2)) / (det.sum() - n), problem.uncertainty_db ** 2)
+    full = problem.with_runs(runs)
+    G = full.model_db_jacobian(result.theta)
+    spread = np.einsum("ij,jk,ik->i", G, result.covariance, G) / problem.uncertainty_db ** 2
+    return math.sqrt(s2), np.sqrt(s2 * (1.0 + np.maximum(spread, 0.0)))
 
 
 def naive_prediction(fitted_runs, runs, channels) -> list:
@@ -996,8 +1036,15 @@ def naive_prediction(fitted_runs, runs, channels) -> list:
 
 def holdout_report(problem: RigProblem, result: RigResult, held_runs) -> dict:
     """Prediction of `held_runs` from a fit: per line the measured, predicted and naive
-    amplitudes and their dB errors, and the RMS errors over the detected held-out lines."""
+    amplitudes, their dB errors and the prediction's standard deviation
+    (`prediction_sd_db`; NaN when the result has no covariance or the fit no more detected
+    lines than coordinates); the RMS errors over the detected held-out lines, and the share
+    of them within 2 sd of the prediction."""
     other, pred = predict(problem, result.theta, held_runs)
+    n_fit = int((~problem.upper).sum())
+    s, sd = prediction_sd_db(problem, result, held_runs) if (
+        result.covariance is not None and n_fit > problem.n_sim + problem.n_transfer) else (
+        math.nan, np.full(len(pred), math.nan))
     naive = np.concatenate(naive_prediction(problem.runs, held_runs, problem.channels))
     det = ~other.upper
     e_model = DB * np.log(pred / other.amplitude)
@@ -1006,10 +1053,13 @@ def holdout_report(problem: RigProblem, result: RigResult, held_runs) -> dict:
     rows = [{"run": held_runs[other.run_index[k]].label, "channel": problem.channels[other.channel_index[k]].name,
              "stage": ln.stage, "harmonic": ln.harmonic, "sideband": ln.sideband, "frequency_hz": ln.frequency,
              "measured": ln.amplitude, "predicted": float(pred[k]), "naive": float(naive[k]),
-             "error_db": float(e_model[k]), "naive_error_db": float(e_naive[k]), "detected": bool(det[k])}
+             "error_db": float(e_model[k]), "naive_error_db": float(e_naive[k]), "sd_db": float(sd[k]),
+             "detected": bool(det[k])}
             for k, ln in enumerate(other.lines)]
     return {"rms_db": float(np.sqrt(np.mean(e_model[ok] ** 2))), "naive_rms_db": float(np.sqrt(np.mean(e_naive[ok] ** 2))),
-            "n_lines": int(ok.sum()), "lines": rows}
+            "n_lines": int(ok.sum()), "fit_residual_sd_db": s,
+            "within_2sd": float(np.mean(np.abs(e_model[det]) <= 2 * sd[det])) if det.any() else math.nan,
+            "lines": rows}
 
 
 def relative_runs(problem: RigProblem, result: RigResult, fault_runs, healthy_runs) -> list:
