@@ -16,12 +16,13 @@ shaft) x 3 speeds x 2 load classes, both accelerometers; model `configs/phm09_he
    manifest.
 3. Leave-one-speed-out: fit the same problem (start grid included) on two speeds,
    predict the third, against the naive predictor that reuses the nearest fitted speed's
-   measured amplitude.
+   measured amplitude; each predicted line with its standard deviation
+   (`rig.prediction_sd_db`) and the share of the held-out lines within 2 sd.
 4. Fault severities relative to the healthy fit: with every healthy value held, fit the
    24T pinion's breakage severity (chipped, broken and, as the baseline, healthy runs)
    and the input pinion's eccentricity (bent shaft and healthy runs), per case and speed.
 
-Writes `results/phm09_helical.{json,md}` and three plots. Run: `python
+Writes `results/phm09_helical.{json,md}` and four plots. Run: `python
 calibration/phm09_helical.py`; the time it took is in the results page's title. The
 recordings are read from `../shared/data/phm09-helical/`.
 """
@@ -143,6 +144,39 @@ def plots(out_dir, problem, res, holdouts, sev):
         ax.legend()
     fig.savefig(out_dir / "phm09_severities.png", dpi=110)
     plt.close(fig)
+    holdout_plot(out_dir, holdouts)
+
+
+def holdout_plot(out_dir, holdouts):
+    """`phm09_holdout.png`: per held-out speed, the error of each detected line's prediction
+    (dB) against its frequency, with its +-2 sd bar (`rig.prediction_sd_db`). From the
+    stored report alone: `holdout_plot(Path("calibration/results"),
+    json.load(open("calibration/results/phm09_helical.json"))["holdout"])`."""
+    from gearjax.workflows.plots import _pyplot
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(holdouts), figsize=(4.6 * len(holdouts), 3.8), constrained_layout=True,
+                             sharey=True, squeeze=False)
+    for ax, (speed, h) in zip(axes[0], holdouts.items()):
+        for ch, colour in (("input_plate", "tab:blue"), ("output_plate", "tab:orange")):
+            ll = [ln for ln in h["lines"] if ln["detected"] and ln["channel"] == ch]
+            f = np.array([ln["frequency_hz"] for ln in ll])
+            e = np.array([ln["error_db"] for ln in ll])
+            sd = np.array([ln["sd_db"] for ln in ll])
+            out = np.abs(e) > 2 * sd
+            ax.errorbar(f[~out], e[~out], yerr=2 * sd[~out], fmt="o", ms=3, capsize=2, lw=0.8, color=colour,
+                        alpha=0.7, label=f"{ch}")
+            ax.errorbar(f[out], e[out], yerr=2 * sd[out], fmt="x", ms=6, capsize=2, lw=0.8, color="tab:red",
+                        label="outside 2 sd" if ch == "output_plate" else None)
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("line frequency (Hz)")
+        ax.set_title(f"{speed} Hz held out: RMS {h['rms_db']:.1f} dB (naive {h['naive_rms_db']:.1f}), "
+                     f"{100 * h['within_2sd']:.0f} % within 2 sd", fontsize=8)
+    axes[0, 0].set_ylabel("predicted - measured (dB), bars +-2 sd")
+    axes[0, 0].legend(fontsize=7)
+    fig.savefig(out_dir / "phm09_holdout.png", dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None):
@@ -242,7 +276,8 @@ def results_page(p, res, rep, holdouts, sev, seconds, times):
                   f"{100 * h['within_2sd']:.0f} % |")
     md += ["", "Prediction sd: the fit's residual sd over its detected lines, carried to each predicted line with "
            "the parameters' and transfer path's uncertainty (`rig.prediction_sd_db`); for a model whose misfit "
-           "were random, 95 % of the held-out lines would lie within 2 sd."]
+           "were random, 95 % of the held-out lines would lie within 2 sd. Each line's error and its 2-sd bar: "
+           "`phm09_holdout.png`."]
     md += ["", "## Fault severities relative to the healthy fit", "",
            "Every healthy value held (gearbox, loads, transfer paths); one parameter fitted per case and speed to "
            "its two runs (both load classes, both channels), relative to the healthy fit: each line's target is the "
