@@ -49,7 +49,8 @@ two channels (a transfer path shared by the load classes cancels from both).
 Writes `results/phm09_limits.{json,md}`. Run: `python calibration/phm09_limits.py` (about
 17 minutes on the 2-core development machine: the page's title has the time of the run
 without study 5, 14.8 min, and section 5 its own, 108 s); `--only-held-physics` runs study 5
-alone from the joint fit stored in the JSON and adds it there (2.5 min with the measuring). The recordings are read from `../shared/data/phm09-helical/`.
+alone from the joint fit stored in the JSON and adds it there (2.5 min with the measuring).
+The recordings are read from `../shared/data/phm09-helical/`.
 """
 
 from __future__ import annotations
@@ -109,11 +110,10 @@ def _held_la(p, q, Z, Wc):
 
 
 def _held_res(q, la, g=None):
-    """dB residuals (N,) of q's targets at ln amplitudes la, the transfer path solved (or g),
-    upper bounds counting only where exceeded; and the ln-gains."""
+    """dB residuals (N,) of q's targets at ln amplitudes la (`RigProblem.line_residuals_db`),
+    the transfer path solved (or g); and the ln-gains."""
     g = q.solve_transfer(la) if g is None else g
-    r = rig.DB * (la + np.sum(q.W * np.asarray(g).reshape(len(q.channels), -1)[q.channel_index], axis=1)) - q.ref_db
-    return np.where(~q.upper | (r > 0), r, 0.0), g
+    return q.line_residuals_db(la, g)[0], g
 
 
 def _rms(q, r):
@@ -145,8 +145,8 @@ def _fit_mix(p, q, Z, comps, starts, seed=0):
                           max_nfev=200 * (len(free) + 1))
         best = o if best is None or o.cost < best.cost else best
     W = W_of(best.x)
-    return W, {p.channels[c].name: {TRANSLATION_NAMES[i]: float(W[c, i]) for _, i in free if _ == c}
-               for c in range(len(p.channels))}
+    return W, {ch.name: {TRANSLATION_NAMES[i]: float(W[c, i]) for cc, i in free if cc == c}
+               for c, ch in enumerate(p.channels)}
 
 
 def held_physics(man, runs, p, theta, progress) -> dict:
@@ -399,7 +399,7 @@ def held_physics_page(hp, joint) -> list:
                   + f" | {w or '-'} |")
     fits = [r["fit_rms_db"] for r in hp["transfer"]]
     held = [max(r["holdout_rms_db"].values()) for r in hp["transfer"]]
-    mixes = [r["fit_rms_db"] for r in hp["mixes"].values()]
+    mixes = [r["fit_rms_db"] for name, r in hp["mixes"].items() if r["weights"]]
     md += ["", f"- Over {len(fits)} transfer paths from {min(r['knots'] for r in hp['transfer'])} to "
            f"{max(r['knots'] for r in hp['transfer'])} knots, stiff to loose, the fit leaves {min(fits):.2f}-"
            f"{max(fits):.2f} dB against the joint fit's {joint['rms_db']:.2f} (worst held-out speed "

@@ -184,6 +184,13 @@ def test_fit_recovers_known_values_and_predicts_its_own_lines(synthetic):
     rep = rig.holdout_report(p, res, p.runs)
     assert rep["within_2sd"] == 1.0 and rep["fit_residual_sd_db"] == pytest.approx(s)
     np.testing.assert_allclose([ln["sd_db"] for ln in rep["lines"]], sd, rtol=1e-12)
+    with pytest.raises(ValueError, match="load classes \\['B'\\] were not fitted"):
+        rig.prediction_sd_db(p, res, [dataclasses.replace(p.runs[0], load="B")])
+    bare = dataclasses.replace(res, covariance=None)
+    with pytest.raises(ValueError, match="covariance is None"):
+        rig.prediction_sd_db(p, bare, p.runs)
+    rep = rig.holdout_report(p, bare, p.runs)
+    assert np.isnan(rep["within_2sd"]) and np.isnan(rep["fit_residual_sd_db"]) and np.isfinite(rep["rms_db"])
 
 
 @pytest.mark.slow

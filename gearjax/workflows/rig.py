@@ -545,6 +545,17 @@ class RigProblem:
             rows[c * (K - 2):(c + 1) * (K - 2), self.n_sim + c * K:self.n_sim + (c + 1) * K] = DB * D / self.smoothness_db
         return rows
 
+    def line_residuals_db(self, la, ln_gains):
+        """Model - measured (dB) at every target, from the model's ln bearing-force line
+        amplitudes `la` (N,) and the transfer path's ln-gains (C, K) or (C*K,); an upper
+        bound counts only where the model exceeds it (0 elsewhere). **Returns** `(r (N,),
+        active (N,) bool)`."""
+        g = np.asarray(ln_gains).reshape(len(self.channels), len(self.transfer.knots))
+        mdb = DB * (np.asarray(la) + np.sum(np.asarray(self.W) * g[self.channel_index], axis=1))
+        r = mdb - self.ref_db
+        active = ~self.upper | (r > 0)
+        return np.where(active, r, 0.0), active
+
     def residuals_and_jacobian(self, theta, jacobian: bool = True, log_amplitudes=None):
         """Weighted residuals (targets, then priors, then smoothness rows) and their
         Jacobian over theta (None when `jacobian` is False); a failed simulation gives
@@ -552,12 +563,9 @@ class RigProblem:
         model's lines at `theta` when already simulated (`grid_start`)."""
         theta = jnp.asarray(theta, dtype=float)
         la, failed = self._jit_logamp(theta) if log_amplitudes is None else log_amplitudes
-        g = self.ln_gains(theta)
         Wg = np.asarray(self.W)
-        mdb = DB * (np.asarray(la) + np.sum(Wg * np.asarray(g)[self.channel_index], axis=1))
-        r = (mdb - self.ref_db) / self.uncertainty_db
-        active = ~self.upper | (r > 0)
-        r = np.where(active, r, 0.0)
+        r, active = self.line_residuals_db(la, self.ln_gains(theta))
+        r = r / self.uncertainty_db
         pri = np.asarray(self._prior_terms(theta))
         S = self._smooth_rows()
         sm = S[:, self.n_sim:] @ np.asarray(theta[self.n_sim:]) if S.size else np.zeros(0)
@@ -976,16 +984,20 @@ def _result(problem, theta, res, J, history, iterations):
                      10 ** (model_db / 20), loss, iterations, history, cond, msg, covariance=cov)
 
 
+def _check_classes(problem: RigProblem, runs):
+    missing = sorted({r.load for r in runs} - set(problem.load_classes))
+    if missing:
+        raise ValueError(f"load classes {missing} were not fitted (fitted: {list(problem.load_classes)}): a prediction "
+                         "needs their torque")
+
+
 def predict(problem: RigProblem, theta, runs) -> np.ndarray:
     """The fitted model's lines for other `runs` (e.g. recordings left out of the fit),
     with the parameters `theta` of the fitted `problem`: the same gearbox parameters, load
     torques per class and transfer paths. **Returns** `(problem over runs, amplitudes)`:
     the `RigProblem` whose targets they are (its `lines`, `upper`, ...), and the model's
     amplitude at each (signal units). A run's load class must be one of `problem`'s."""
-    missing = sorted({r.load for r in runs} - set(problem.load_classes))
-    if missing:
-        raise ValueError(f"load classes {missing} were not fitted (fitted: {list(problem.load_classes)}): a prediction "
-                         "needs their torque")
+    _check_classes(problem, runs)
     other = problem.with_runs(runs, fit_loads=False, fit_transfer=False,
                               load_values=dict(zip(problem.load_classes, np.asarray(problem.load_torques(
                                   jnp.asarray(theta))).tolist())),
@@ -1005,6 +1017,7 @@ def prediction_sd_db(problem: RigProblem, result: RigResult, runs) -> tuple:
     predicted line. **Returns** `(s (dB), sd (N,) dB)`."""
     if result.covariance is None:
         raise ValueError("result.covariance is None: a prediction's spread needs the covariance fit_rig returns")
+    _check_classes(problem, runs)
     det = ~problem.upper
     n = problem.n_sim + problem.n_transfer
     if det.sum() <= n:
@@ -1041,10 +1054,10 @@ def holdout_report(problem: RigProblem, result: RigResult, held_runs) -> dict:
     lines than coordinates); the RMS errors over the detected held-out lines, and the share
     of them within 2 sd of the prediction."""
     other, pred = predict(problem, result.theta, held_runs)
-    n_fit = int((~problem.upper).sum())
-    s, sd = prediction_sd_db(problem, result, held_runs) if (
-        result.covariance is not None and n_fit > problem.n_sim + problem.n_transfer) else (
-        math.nan, np.full(len(pred), math.nan))
+    try:
+        s, sd = prediction_sd_db(problem, result, held_runs)
+    except ValueError:  # no covariance, or no residual variance to carry
+        s, sd = math.nan, np.full(len(pred), math.nan)
     naive = np.concatenate(naive_prediction(problem.runs, held_runs, problem.channels))
     det = ~other.upper
     e_model = DB * np.log(pred / other.amplitude)
@@ -1058,7 +1071,7 @@ def holdout_report(problem: RigProblem, result: RigResult, held_runs) -> dict:
             for k, ln in enumerate(other.lines)]
     return {"rms_db": float(np.sqrt(np.mean(e_model[ok] ** 2))), "naive_rms_db": float(np.sqrt(np.mean(e_naive[ok] ** 2))),
             "n_lines": int(ok.sum()), "fit_residual_sd_db": s,
-            "within_2sd": float(np.mean(np.abs(e_model[det]) <= 2 * sd[det])) if det.any() else math.nan,
+            "within_2sd": float(np.mean(np.abs(e_model[det]) <= 2 * sd[det])) if det.any() and np.isfinite(s) else math.nan,
             "lines": rows}
 
 
