@@ -239,11 +239,16 @@ def results_page(p, res, rep, holdouts, sev, seconds, times):
           f"{p.uncertainty_db:g} dB; a line under {p.detect_ratio:g} x its noise floor is an upper bound only.", "",
           "Time per part (2-core development machine): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + ".",
           "", "## Healthy box: 6 runs, both channels", "", res.message, "",
-          "| parameter | value | std error | determined by the data | held by its prior | on a bound |",
-          "|---|---|---|---|---|---|"]
+          f"Standard errors for the fit's residual sd ({res.residual_sd_db:.2f} dB) and, beside them, for the line "
+          f"uncertainty ({p.uncertainty_db:g} dB), on which 'determined' and 'held by its prior' are judged "
+          "(docs/guide/rig-calibration.md, \"The report\"); every standard error below is of the first kind.", "",
+          f"| parameter | value | std error | std error at {p.uncertainty_db:g} dB | determined by the data | held by its "
+          "prior | on a bound |",
+          "|---|---|---|---|---|---|---|"]
     for n, v in rep["parameters"].items():
-        md.append(f"| {n} | {v['value']:.4g} {v['unit']} | {v['std_error']:.3g} | {'yes' if v['determined'] else 'NO'} | "
-                  f"{'yes' if v['prior_held'] else 'no'} | {'YES' if v['at_bound'] else 'no'} |")
+        md.append(f"| {n} | {v['value']:.4g} {v['unit']} | {v['std_error']:.3g} | {v['std_error_at_uncertainty']:.3g} | "
+                  f"{'yes' if v['determined'] else 'NO'} | {'yes' if v['prior_held'] else 'no'} | "
+                  f"{'YES' if v['at_bound'] else 'no'} |")
     det = ~p.upper
     side = np.array([ln.sideband != 0 for ln in p.lines])
     r = res.residuals_db

@@ -46,10 +46,11 @@ It also sets the data's response to the load class beside the model's, per chann
 change High - Low of each harmonic detected in both runs, and its difference between the
 two channels (a transfer path shared by the load classes cancels from both).
 
-Writes `results/phm09_limits.{json,md}`. Run: `python calibration/phm09_limits.py` (about
-17 minutes on the 2-core development machine: the page's title has the time of the run
-without study 5, 14.8 min, and section 5 its own, 108 s); `--only-held-physics` runs study 5
-alone from the joint fit stored in the JSON and adds it there (2.5 min with the measuring).
+Writes `results/phm09_limits.{json,md}`. Run: `python calibration/phm09_limits.py` (17-20
+minutes on the 2-core development machine, whose speed drifts: the page's title has the
+time of the whole run, 19.9 min in the stored one, and section 5 its own, 148 s of it);
+`--only-held-physics` runs study 5 alone from the joint fit stored in the JSON and adds it
+there (2.5 min with the measuring; the title's time stays the stored run's).
 The recordings are read from `../shared/data/phm09-helical/`.
 """
 

@@ -343,6 +343,9 @@ def cmd_calibrate_rig(args):
           f"{len(problem.channels)} transfer paths on {len(problem.amplitude)} lines of {len(fit_runs)} runs "
           f"({case}) in {time.perf_counter() - t0:.1f} s")
     print(res.message)
+    if np.isfinite(res.residual_sd_db) and res.residual_sd_db > problem.uncertainty_db:
+        print(f"standard errors for the fit's residual sd {res.residual_sd_db:.2f} dB (determined and prior-held are "
+              f"judged at the line uncertainty {problem.uncertainty_db:g} dB)")
     print(f"{'parameter':<34} {'value':>12} {'std error':>12}  determined  prior-held")
     for n, v in rep["parameters"].items():
         print(f"{n:<34} {v['value']:12.5g} {v['std_error']:12.3g}  {'yes' if v['determined'] else 'NO':<10}  "

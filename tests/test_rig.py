@@ -3,6 +3,7 @@ reader, the transfer path, the Jacobian against finite differences, recovery of 
 parameters from model-made runs, prediction, the naive predictor, the manifest's errors,
 and `gearjax calibrate --manifest` on two real PHM09 recordings."""
 
+import copy
 import dataclasses
 import json
 from pathlib import Path
@@ -186,6 +187,33 @@ def test_fit_recovers_known_values_and_predicts_its_own_lines(synthetic):
     np.testing.assert_allclose([ln["sd_db"] for ln in rep["lines"]], sd, rtol=1e-12)
     with pytest.raises(ValueError, match="load classes \\['B'\\] were not fitted"):
         rig.prediction_sd_db(p, res, [dataclasses.replace(p.runs[0], load="B")])
+    # an exact fit's standard errors are those at the line uncertainty
+    assert res.residual_sd_db == pytest.approx(p.uncertainty_db)
+    assert res.std_errors == res.std_errors_at_uncertainty
+    # a misfit of known size: the targets moved by a zero-mean pattern of about 4 dB. The
+    # residual sd is that pattern's, and the standard errors those of the Jacobian with its
+    # line rows divided by s / sigma (a normal-equations inverse here, not the SVD of
+    # `calibrate.covariance`); the priors keep their weight, so each physical standard
+    # error grows by at most s / sigma
+    off = copy.copy(p)
+    det = ~p.upper
+    d = 4.0 * np.where(np.arange(len(p.ref_db)) % 2 == 0, 1.0, -1.0)
+    off.ref_db = p.ref_db + d
+    r, J = off.residuals_and_jacobian(res.theta)
+    mis = rig._result(off, res.theta, r, J, [], 0)
+    resid = res.residuals_db - d
+    n = p.n_sim + p.n_transfer
+    s_want = np.sqrt(np.sum(resid[det] ** 2) / (det.sum() - n))
+    assert s_want > 3.0 * p.uncertainty_db and mis.residual_sd_db == pytest.approx(s_want, rel=1e-9)
+    scale = s_want / p.uncertainty_db
+    Js = J.copy()
+    Js[:len(p.ref_db)] /= scale
+    cov = np.linalg.inv(Js.T @ Js)
+    np.testing.assert_allclose(mis.transfer_se_db[0], rig.DB * np.sqrt(np.diag(cov))[p.n_sim:], rtol=1e-6)
+    for k, se in mis.std_errors.items():
+        at = mis.std_errors_at_uncertainty[k]
+        assert at * (1 + 1e-6) < se <= scale * at * (1 + 1e-9), k
+    assert "standard errors for the residual sd" in mis.message
     bare = dataclasses.replace(res, covariance=None)
     with pytest.raises(ValueError, match="covariance is None"):
         rig.prediction_sd_db(p, bare, p.runs)
@@ -335,6 +363,14 @@ def test_cli_manifest_fit_holdout_and_fitted_config(tmp_path, capsys):
     value = rep["parameters"]["mesh_damping_ratio"]["value"]
     helix = rep["parameters"]["helix_angle_deg"]["value"]
     assert 10.0 < helix < 35.0
+    # a real recording leaves more misfit than the 1 dB line uncertainty: the standard
+    # errors are those for the residual sd, and the ones at 1 dB come with them
+    assert rep["residual_sd_db"] > rep["uncertainty_db"] == 1.0
+    assert f"standard errors for the fit's residual sd {rep['residual_sd_db']:.2f} dB" in text
+    ratio = {n: rep["parameters"][n]["std_error"] / rep["parameters"][n]["std_error_at_uncertainty"]
+             for n in ("mesh_damping_ratio", "helix_angle_deg")}
+    assert all(1.0 <= r <= rep["residual_sd_db"] * (1 + 1e-9) for r in ratio.values()), ratio
+    assert max(ratio.values()) > 1.0 + 0.5 * (rep["residual_sd_db"] - 1.0), ratio  # the data, not a prior, hold one
     assert rep["holdout"]["n_lines"] > 0 and np.isfinite(rep["holdout"]["rms_db"])
     gb, _ = gj.load_gearbox(out)  # the fitted file loads and carries the fitted values and the ranges
     assert float(gb.stages[0].damping_ratio) == pytest.approx(value, rel=1e-9)

@@ -742,7 +742,19 @@ class RigResult:
     bound the model respects), `model` (amplitudes), `loss`, `iterations`, `history`,
     `condition`, `message`, `grid` (the start grid's table, `grid_start`, or None),
     `covariance` (n, n) of theta's coordinates for the line uncertainty the problem
-    assumes (`calibrate.covariance`; None for a result built by hand)."""
+    assumes (`calibrate.covariance`; None for a result built by hand), `residual_sd_db`
+    (`residual_sd_db`: the misfit left on the detected lines, at least the line
+    uncertainty; NaN with no more detected lines than coordinates) and
+    `std_errors_at_uncertainty` (by name).
+
+    Standard errors: `std_errors` and `transfer_se_db` weight every line at the residual
+    sd s and the priors at their own sd, so they carry the misfit the model leaves (as
+    `scipy.optimize.curve_fit` scales its covariance by the reduced chi-square, but with
+    the priors kept); where s is the line uncertainty (a model that fits to its noise) they
+    are those of `covariance`. `std_errors_at_uncertainty` are those of `covariance`, for
+    lines as uncertain as `uncertainty_db` says, and `determined` and `prior_held` are
+    judged on them: whether the data can determine a parameter at all, apart from how
+    well this model fits them."""
 
     theta: np.ndarray
     values: dict
@@ -761,6 +773,8 @@ class RigResult:
     message: str
     grid: dict | None = None
     covariance: np.ndarray | None = None
+    residual_sd_db: float = math.nan
+    std_errors_at_uncertainty: dict | None = None
 
     def rms_db(self, problem, detected_only: bool = True) -> float:
         m = ~problem.upper if detected_only else np.ones(len(self.residuals_db), bool)
@@ -932,17 +946,46 @@ def _fit_from(problem, th, max_iter, tol, progress):
     return _result(problem, th, res, J, history, it)
 
 
+def residual_sd_db(problem: RigProblem, residuals_db) -> float:
+    """The fit's residual standard deviation (dB) over its detected lines, `sqrt(sum r^2 /
+    (N - n))` with n the fitted coordinates, at least the line uncertainty `uncertainty_db`;
+    NaN when there are no more detected lines than coordinates."""
+    det = ~problem.upper
+    n = problem.n_sim + problem.n_transfer
+    if det.sum() <= n:
+        return math.nan
+    r = np.asarray(residuals_db)[det]
+    return max(math.sqrt(float(np.sum(r**2)) / (det.sum() - n)), problem.uncertainty_db)
+
+
 def _result(problem, theta, res, J, history, iterations):
-    cond, cov = covariance(J, problem.coordinate_names())
+    names = problem.coordinate_names()
+    cond, cov = covariance(J, names)
     se_t = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    model_db, _ = problem.model_db(theta)
+    resid = (model_db - problem.ref_db)
+    resid = np.where(problem.upper, np.maximum(resid, 0.0), resid)
+    # the standard errors with the lines weighted at the misfit the fit leaves, the
+    # priors at their own sd: the line rows of J divided by s / sigma (at least 1)
+    s = residual_sd_db(problem, resid)
+    scale = s / problem.uncertainty_db if np.isfinite(s) else 1.0
+    Js = np.array(J, dtype=float)
+    Js[:len(problem.ref_db)] /= scale
+    cov_s = covariance(Js, names)[1] if scale > 1.0 else cov
     vals = problem.describe(theta)
     th = jnp.asarray(theta)
     # delta method for the registry parameters and the loads
     n_s = problem.n_sim
     d = np.asarray(jax.jacfwd(problem.physical)(th))
     keys = problem.value_names()
-    cov_p = d @ cov @ d.T if len(keys) else np.zeros((0, 0))
-    se = dict(zip(keys, np.sqrt(np.maximum(np.diag(cov_p), 0.0)).tolist()))
+
+    def physical_se(c):
+        cp = d @ c @ d.T if len(keys) else np.zeros((0, 0))
+        return dict(zip(keys, np.sqrt(np.maximum(np.diag(cp), 0.0)).tolist()))
+
+    se = physical_se(cov)  # at the stated line uncertainty: what `determined` and `prior_held` judge
+    se_scaled = physical_se(cov_s)
+    se_t_scaled = np.sqrt(np.maximum(np.diag(cov_s), 0.0))
     determined, prior_held, at_bound = {}, {}, {}
     for i, n in enumerate(problem.names):
         p = problem._params[i]
@@ -963,15 +1006,15 @@ def _result(problem, theta, res, J, history, iterations):
     C, K = len(problem.channels), len(problem.transfer.knots)
     g = np.asarray(problem.ln_gains(th))
     if problem.fit_transfer:
-        g_se = se_t[n_s:].reshape(C, K)
+        g_se = se_t_scaled[n_s:].reshape(C, K)
     else:
         g_se = np.zeros((C, K))
-    model_db, _ = problem.model_db(theta)
-    resid = (model_db - problem.ref_db)
-    resid = np.where(problem.upper, np.maximum(resid, 0.0), resid)
     loss = 0.5 * float(res @ res)
     msg = (f"{iterations} iterations, loss {loss:.4g}, condition number of J^T J {cond:.3g}; RMS residual of the "
            f"{int((~problem.upper).sum())} detected lines {np.sqrt(np.mean(resid[~problem.upper] ** 2)):.2f} dB")
+    if scale > 1.0:
+        msg += (f"; standard errors for the residual sd {s:.2f} dB, {scale:.2f}x those for the line uncertainty "
+                f"{problem.uncertainty_db:g} dB")
     bad = [n for n, ok in determined.items() if not ok]
     if bad:
         msg += f"; NOT determined by these data: {', '.join(bad)}"
@@ -980,8 +1023,9 @@ def _result(problem, theta, res, J, history, iterations):
         msg += f"; held by their prior rather than the data: {', '.join(held)}"
     if bad:
         warnings.warn(msg, stacklevel=4)
-    return RigResult(np.asarray(theta), vals, se, determined, prior_held, at_bound, DB * g, DB * g_se, resid,
-                     10 ** (model_db / 20), loss, iterations, history, cond, msg, covariance=cov)
+    return RigResult(np.asarray(theta), vals, se_scaled, determined, prior_held, at_bound, DB * g, DB * g_se, resid,
+                     10 ** (model_db / 20), loss, iterations, history, cond, msg, covariance=cov, residual_sd_db=s,
+                     std_errors_at_uncertainty=se)
 
 
 def _check_classes(problem: RigProblem, runs):
@@ -1018,12 +1062,12 @@ def prediction_sd_db(problem: RigProblem, result: RigResult, runs) -> tuple:
     if result.covariance is None:
         raise ValueError("result.covariance is None: a prediction's spread needs the covariance fit_rig returns")
     _check_classes(problem, runs)
-    det = ~problem.upper
-    n = problem.n_sim + problem.n_transfer
-    if det.sum() <= n:
-        raise ValueError(f"the fit has {int(det.sum())} detected lines for {n} coordinates: no residual variance to "
-                         "carry to a prediction")
-    s2 = max(float(np.sum(result.residuals_db[det] ** 2)) / (det.sum() - n), problem.uncertainty_db ** 2)
+    s = residual_sd_db(problem, result.residuals_db)
+    if not np.isfinite(s):
+        raise ValueError(f"the fit has {int((~problem.upper).sum())} detected lines for "
+                         f"{problem.n_sim + problem.n_transfer} coordinates: no residual variance to carry to a "
+                         "prediction")
+    s2 = s**2
     full = problem.with_runs(runs)
     G = full.model_db_jacobian(result.theta)
     spread = np.einsum("ij,jk,ik->i", G, result.covariance, G) / problem.uncertainty_db ** 2
@@ -1118,14 +1162,17 @@ def rig_report(problem: RigProblem, result: RigResult) -> dict:
              "fitted": float(result.model[k]), "residual_db": float(result.residuals_db[k]),
              "upper_bound": bool(problem.upper[k])} for k, ln in enumerate(problem.lines)]
     units = {n: parameters.get(n).unit for n in problem.names}
-    return {"parameters": {n: {"value": v, "std_error": result.std_errors.get(n), "determined": result.determined.get(n),
+    at_sigma = result.std_errors_at_uncertainty or {}
+    return {"parameters": {n: {"value": v, "std_error": result.std_errors.get(n),
+                               "std_error_at_uncertainty": at_sigma.get(n), "determined": result.determined.get(n),
                                "prior_held": result.prior_held.get(n), "at_bound": result.at_bound.get(n),
                                "unit": units.get(n, "N m")} for n, v in result.values.items()},
             "transfer_path": {"knots_hz": problem.transfer.knots.tolist(),
                               "channels": {c.name: {"gain_db": result.transfer_db[i].tolist(),
                                                     "std_error_db": result.transfer_se_db[i].tolist()}
                                            for i, c in enumerate(problem.channels)}},
-            "rms_db": result.rms_db(problem), "loss": result.loss, "iterations": result.iterations,
+            "rms_db": result.rms_db(problem), "residual_sd_db": result.residual_sd_db,
+            "uncertainty_db": problem.uncertainty_db, "loss": result.loss, "iterations": result.iterations,
             "condition": result.condition, "message": result.message, "targets": rows,
             **({"start_grid": {"names": list(result.grid["names"]), "values": result.grid["values"].tolist(),
                                "loss": [x if math.isfinite(x) else None for x in result.grid["loss"].tolist()]}}
