@@ -3,6 +3,7 @@ pair-by-pair mesh against the exact model, runout and pitch deviations against q
 theory, and the JAX transformations through them."""
 
 import argparse
+import math
 
 import equinox as eqx
 import jax
@@ -102,7 +103,10 @@ def test_fused_and_by_stage_forms_agree_with_errors(friction):
     gearbox: the fused equations of motion equal the per-stage ones to rounding, in partial
     contact loss too (grade-8 errors exceed the static deflection), with the Gauss rule per
     segment and with the friction integrand's series of each pair (`n_nodes`; measured
-    2.2e-15)."""
+    2.2e-15). The fused form finds each pair's deviations in a table over the stage's
+    hunting period (lcm(z_p, z_g) mesh periods), the per-stage form from the two teeth's
+    indices (`faults.tooth_in_mesh`), so they are also compared at times beyond two hunting
+    periods of both stages (about 1.9 s each here)."""
     gb = gj.with_manufacturing_errors(eqx.tree_at(lambda g: g.friction, GB, friction), 8, 1)
     gb = gj.with_wear(gb, 0.04, 1, "pinion", tooth_variation=0.4, seed=2)
     gb = gj.with_wear(gb, 0.03, 2, "gear", tooth_variation=0.3, seed=3)
@@ -111,7 +115,10 @@ def test_fused_and_by_stage_forms_agree_with_errors(friction):
     y0 = D.initial_state(D.build_model(GB, OP))
     q, v = y0[:18], y0[18:36]
     share = []
-    for t in np.linspace(0.0, 0.04, 23):
+    hunting = [math.lcm(s.z_p, s.z_g) * 2 * np.pi / (float(m.omega_nom[ip]) * s.z_p)  # s
+               for s, ip in zip(gb.stages, (D.ROT["p1"], D.ROT["p2"]))]
+    late = 0.0137 + np.linspace(0.0, 2.2 * max(hunting), 12)
+    for t in np.concatenate([np.linspace(0.0, 0.04, 23), late]):
         f1 = D.generalized_forces(m, t, q, v, 0.0)
         f2 = D.generalized_forces_by_stage(m, t, q, v, 0.0)
         assert float(jnp.max(jnp.abs(f1 - f2)) / jnp.max(jnp.abs(f1))) < 1e-11

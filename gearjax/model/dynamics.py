@@ -8,6 +8,7 @@ rotation keep micrometre deflections resolvable in float64 after long runs.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import equinox as eqx
@@ -104,15 +105,18 @@ class Layout(NamedTuple):
 class ErrorLayout(NamedTuple):
     """Constant arrays of the manufacturing errors (`gearjax.model.errors`) of both stages.
 
-    `teeth` ((Z, C): the pinion rows then the gear rows of stage 1, then those of stage 2;
-    one column per per-tooth term some gear carries, `errors.error_terms`): flank position
-    along the line of action, profile slope, lead slope and wear depth of every tooth (m,
-    `errors.tooth_table`); `runout` (4, 2): eccentricity and phase of the pinions,
+    `pairs` ((H_1 + H_2, C'): the rows of stage 1, then those of stage 2): the deviations of
+    every pairing of a pinion and a gear tooth over the stage's hunting period, `H =
+    lcm(z_p, z_g)` mesh periods (row h pairs pinion tooth h mod z_p with gear tooth h mod
+    z_g), one column per entry of `errors.pair_deviations` present (`PAIR_COLUMNS` order:
+    flank positions, profile slope, lead slope, the two wear depths; m), built from
+    `errors.tooth_table` once per model, so a pair's deviations are one gather of one row;
+    `runout` (4, 2): eccentricity and phase of the pinions,
     eccentricity and phase of the gears, per stage; `L_CD`, `L_CP` (P,) (m), and
     reciprocals (a division is a kernel of its own on XLA:CPU, a product fuses).
     """
 
-    teeth: jnp.ndarray
+    pairs: jnp.ndarray
     runout: jnp.ndarray
     L_CD: jnp.ndarray
     L_CP: jnp.ndarray
@@ -128,15 +132,34 @@ def uses_errors(gearbox) -> bool:
             and any(stage_errors(s) is not None for s in gearbox.stages))
 
 
+PAIR_COLUMNS = ("e", "slope", "lead", "wear_p", "wear_g")
+
+
+def _pair_columns(terms) -> list:
+    """The entries of `errors.pair_deviations` that `terms` give, in `PAIR_COLUMNS` order."""
+    z = np.zeros((1, len(terms)))
+    present = pair_deviations(z, z, terms)
+    return [k for k in PAIR_COLUMNS if present[k] is not None]
+
+
+def _hunting_table(stage, T, terms):
+    """(lcm(z_p, z_g), C') deviations of every pinion-gear tooth pairing of a stage from its
+    `errors.tooth_table` T (see `ErrorLayout.pairs`)."""
+    h = np.arange(math.lcm(stage.z_p, stage.z_g))
+    dev = pair_deviations(T[h % stage.z_p], T[stage.z_p + h % stage.z_g], terms)
+    return jnp.stack([dev[k] for k in _pair_columns(terms)], axis=1)
+
+
 def _tooth_rows(gearbox):
-    """Static per-pair (P,) NumPy arrays: slot index in its stage, tooth numbers z_p, z_g
-    and the first rows of the stage's pinion and gear teeth in `ErrorLayout.teeth`."""
+    """Static per-pair (P,) NumPy arrays: slot index in its stage, pairs in the stage, the
+    stage's hunting period lcm(z_p, z_g) (mesh periods) and its first row in
+    `ErrorLayout.pairs`."""
     st = gearbox.stages
     _, _, stage = _pair_stage(gearbox)
     local = np.concatenate([np.arange(s.n_pairs) for s in st]).astype(float)
-    zp, zg = np.array([s.z_p for s in st]), np.array([s.z_g for s in st])
-    first = np.array([0, zp[0] + zg[0]])
-    return local, np.array([s.n_pairs for s in st])[stage], zp[stage], zg[stage], first[stage], (first + zp)[stage]
+    H = np.array([math.lcm(s.z_p, s.z_g) for s in st])
+    first = np.array([0, H[0]])
+    return local, np.array([s.n_pairs for s in st])[stage], H[stage].astype(float), first[stage]
 
 
 def contact_forces(lam, lam_dot, DL, seg, dev, L_CD, inv_B, spur, k_l, c_mesh, l_sum, s_dot, law, eps):
@@ -253,19 +276,20 @@ def _error_layout(gearbox, geoms, pairs) -> ErrorLayout:
     """`ErrorLayout` of a gearbox with manufacturing errors (stages without any get zeros)."""
     from .errors import GearErrors
 
-    teeth, runout = [], []
+    tables, runout = [], []
     terms = error_terms(gearbox)
     for s, g in zip(gearbox.stages, geoms):
         if stage_errors(s) is None:
             s = eqx_tree_at_errors(s, GearErrors(z=s.z_p), GearErrors(z=s.z_g))
-        teeth.append(tooth_table(s, g, terms) if terms else jnp.zeros((s.z_p + s.z_g, 0)))
+        tables.append(_hunting_table(s, tooth_table(s, g, terms), terms) if terms
+                      else jnp.zeros((math.lcm(s.z_p, s.z_g), 0)))
         ep, eg = stage_errors(s)
         runout.append(jnp.stack([jnp.asarray(x, dtype=float) for x in (ep.runout, ep.runout_phase, eg.runout,
                                                                        eg.runout_phase)]))
     _, _, stage = _pair_stage(gearbox)
     spur = np.array([s.spur for s in gearbox.stages])[stage]
     L_CD, B = pairs(lambda j: geoms[j].L_CD), pairs(lambda j: geoms[j].B)
-    return ErrorLayout(teeth=jnp.concatenate(teeth), runout=jnp.stack(runout, axis=1), L_CD=L_CD,
+    return ErrorLayout(pairs=jnp.concatenate(tables), runout=jnp.stack(runout, axis=1), L_CD=L_CD,
                        L_CP=pairs(lambda j: geoms[j].L_CP), inv_L_CD=1.0 / L_CD,
                        inv_B=_inv_B(B, spur),
                        inv_period=1.0 / pairs(lambda j: geoms[j].p_bt * gearbox.stages[j].n_pairs))
@@ -505,20 +529,18 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None, share: bool 
     spur = np.array([s.spur for s in gb.stages])[stage]
     E = L.errors if uses_errors(gb) else None  # a linearised copy (`MeanStiffness`) ignores them
     a_lo, a_hi = L.a_lo, L.a_hi
-    if E is not None:  # the teeth in each pair slot (`faults.tooth_in_mesh`), one gather for both gears
-        local, n_p, zp, zg, first_p, first_g = _tooth_rows(gb)
+    if E is not None:  # the teeth in each pair slot (`faults.tooth_in_mesh`): pinion tooth seq mod
+        # z_p, gear tooth seq mod z_g, both given by seq mod lcm(z_p, z_g), the row of the pairing
+        local, n_p, H, first = _tooth_rows(gb)
         P_i = per_pair(s_along) + L.offset
         wraps = jnp.floor(P_i * E.inv_period)
         DL = P_i - wraps * L.period  # the same position, with the wrap count it shares with the tooth index
-        seq = n_p * wraps - local  # an integer: mod z by floor((seq + 1/2) / z), exact for any rounding of 1/z
-        kp = seq - zp * jnp.floor((seq + 0.5) * (1.0 / zp))
-        kg = seq - zg * jnp.floor((seq + 0.5) * (1.0 / zg))
+        seq = n_p * wraps - local  # an integer: mod H by floor((seq + 1/2) / H), exact for any rounding of 1/H
         terms = error_terms(gb)
         dev = {"e": None, "slope": None, "lead": None, "wear_p": None}
         if terms:
-            rows = jnp.concatenate([first_p + kp, first_g + kg]).astype(jnp.int32)
-            T = E.teeth[rows]
-            dev = pair_deviations(T[:P], T[P:], terms)
+            D = E.pairs[(first + seq - H * jnp.floor((seq + 0.5) * (1.0 / H))).astype(jnp.int32)]
+            dev.update({k: D[:, i] for i, k in enumerate(_pair_columns(terms))})
         if dev["wear_p"] is not None:  # per-tooth wear
             a1, a2 = dev["wear_p"], E.L_CD - dev["wear_g"]
             split = jnp.clip(E.L_CP, a1, a2)
