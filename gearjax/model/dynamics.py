@@ -108,9 +108,11 @@ class ErrorLayout(NamedTuple):
     `pairs` ((H_1 + H_2, C'): the rows of stage 1, then those of stage 2): the deviations of
     every pairing of a pinion and a gear tooth over the stage's hunting period, `H =
     lcm(z_p, z_g)` mesh periods (row h pairs pinion tooth h mod z_p with gear tooth h mod
-    z_g), one column per entry of `errors.pair_deviations` present (`PAIR_COLUMNS` order:
-    flank positions, profile slope, lead slope, the two wear depths; m), built from
-    `errors.tooth_table` once per model, so a pair's deviations are one gather of one row;
+    z_g), one column per entry of `errors.pair_deviations` present (in its order: flank
+    positions, profile slope, lead slope, the two wear depths; m), built from
+    `errors.tooth_table` once per model, so a pair's deviations are one gather of one row
+    (a table of lcm(z_p, z_g) rows per model: 2726 and 767 for the thesis gears, 10 100
+    for coprime 100 and 101 teeth, each batch member of a `vmap` over errors its own);
     `runout` (4, 2): eccentricity and phase of the pinions,
     eccentricity and phase of the gears, per stage; `L_CD`, `L_CP` (P,) (m), and
     reciprocals (a division is a kernel of its own on XLA:CPU, a product fuses).
@@ -132,14 +134,10 @@ def uses_errors(gearbox) -> bool:
             and any(stage_errors(s) is not None for s in gearbox.stages))
 
 
-PAIR_COLUMNS = ("e", "slope", "lead", "wear_p", "wear_g")
-
-
 def _pair_columns(terms) -> list:
-    """The entries of `errors.pair_deviations` that `terms` give, in `PAIR_COLUMNS` order."""
+    """The entries of `errors.pair_deviations` that `terms` give, in its order."""
     z = np.zeros((1, len(terms)))
-    present = pair_deviations(z, z, terms)
-    return [k for k in PAIR_COLUMNS if present[k] is not None]
+    return [k for k, v in pair_deviations(z, z, terms).items() if v is not None]
 
 
 def _hunting_table(stage, T, terms):
