@@ -111,8 +111,13 @@ def test_cli_simulate_json(capsys):
 
 
 def test_cli_simulate_bad_input():
-    with pytest.raises(SystemExit, match="speed_rpm = -3"):
+    # a value from the command line is named as set there, not as one the file holds
+    with pytest.raises(SystemExit, match=r"thesis_gearbox.toml \(with speed_rpm = -3.0 set\): \[operating_point\] "
+                       r"speed_rpm = -3.0 is invalid: expected a number > 0"):
         main(["simulate", "--speed-rpm", "-3"])
+    with pytest.raises(SystemExit, match=r"\(with wear_ratio_1 = 0.01, load_nm = -5.0 set\): \[operating_point\] "
+                       r"load_nm = -5 N m is not allowed"):
+        main(["simulate", "--set", "wear_ratio_1=0.01", "--load-nm", "-5"])
     with pytest.raises(SystemExit, match=r"wear_ratio = 1.5 is not allowed: it must lie in \[0, 1\)"):
         main(["simulate", "--set", "wear_ratio_1=1.5"])
     with pytest.raises(SystemExit, match="unknown parameter 'wear'"):
@@ -199,7 +204,7 @@ def test_implausible_values_need_a_flag(capsys):
                              ("stiffness_density_n_per_mm_um_1", 0.011, "stiffness_density_n_per_mm_um = 0.011"),
                              ("roughness_um_1", 7.0, r"roughness_um = 7 um .* expected 0.005 to 5 um"),
                              ("oil_density_15c_kg_per_l", 2.5, r"\[oil\] density_15c_kg_per_l = 2.5")]:
-        with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=msg):
+        with pytest.raises(gj.files.gearbox_file.GearboxFileError, match=rf"\(with {name} = {value!r} set\): .*{msg}"):
             gj.load_gearbox(values={name: value})
         assert gj.load_gearbox(values={name: value}, allow_implausible=True)
         # the gearbox file may say so itself, for that file only

@@ -107,7 +107,10 @@ def load_gearbox(path=None, values: dict | None = None, allow_implausible: bool 
     """Load a gearbox file (default: the embedded thesis gearbox).
 
     `values` {name: human value} overrides what the file says (`set_values`; names and
-    units of `gearjax.parameters`), as the command line's `--set NAME=VALUE` does.
+    units of `gearjax.parameters`), as the command line's `--set NAME=VALUE` and its
+    operating-point flags do; an error then names the file with the values set, e.g.
+    `thesis_gearbox.toml (with speed_rpm = 0 set): [operating_point] speed_rpm = 0 is
+    invalid: ...`, so that a value given there is not taken for one the file holds.
     `allow_implausible` accepts values that are possible but implausible (`plausibility`;
     CLI `--allow-implausible`; the file's own top-level `allow_implausible = true` does the
     same for that file). **Returns:** `(gearbox, operating_point)`; the operating
@@ -116,9 +119,11 @@ def load_gearbox(path=None, values: dict | None = None, allow_implausible: bool 
     """
     path = Path(path) if path is not None else default_gearbox_path()
     data = read_gearbox_file(path)
+    label = str(path)
     if values:
         data = set_values(data, values)
-    return gearbox_from_dict(data, str(path), allow_implausible)
+        label += f" (with {', '.join(f'{k} = {v!r}' for k, v in values.items())} set)"
+    return gearbox_from_dict(data, label, allow_implausible)
 
 
 # implied density m / (pi r_a^2 b) of a gear body (kg/m^3): a solid steel disc of the tip
