@@ -1,16 +1,19 @@
-"""Traced programs kept on disk, so that a later process skips tracing and lowering.
+"""Programs kept on disk, so that a later process skips tracing, lowering and compiling.
 
 JAX's persistent compilation cache (`runtime.use_compilation_cache`) keeps what XLA
 compiles, but a new process must still trace the Python function and lower it to find the
-cache key; for `gearjax simulate` that is several seconds of every run. `cached_call` keeps
+cache key; for `gearjax simulate` that is several seconds of every run. `cached` keeps
 the traced and lowered program itself (`jax.export`, serialised StableHLO) beside the
-compilation cache, keyed by everything that fixes the trace: the function, the structure
-and the non-array values of its arguments, the shapes and dtypes of the arrays, the source
-of gearjax, the versions of JAX, diffrax and equinox, and equinox's error mode. A later
-call with the same key loads the program and runs it; XLA's compiled code then comes from
-the compilation cache. A call whose arguments or program cannot be keyed or exported
-safely (a non-array value without a stable description, a program holding a host
-callback) runs the function as it is, so the results are the same either way.
+compilation cache, with XLA's compiled executable where it can be kept (`_compile`),
+keyed by everything that fixes the trace and the code: the function, the structure and
+the non-array values of its arguments, the shapes and dtypes of the arrays, the source of
+gearjax, the versions of JAX, diffrax and equinox, equinox's error mode, the backend, the
+device and the processor's instruction set. A later call with the same key loads the
+executable and runs it; where there is none, or it does not load or run, it runs the
+traced program, whose compiled code then comes from the compilation cache. A call whose
+arguments or program cannot be keyed or exported safely (a non-array value without a
+stable description, a program holding a host callback) runs the function as it is, so
+the results are the same either way.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import functools
 import hashlib
 import os
 import pickle
+import platform
+import re
 import sys
 import tempfile
 import types
@@ -55,11 +60,28 @@ def _environment() -> str:
                 h.update(os.path.relpath(path, root).encode())
                 with open(path, "rb") as f:
                     h.update(f.read())
+    device = jax.devices()[0]
     parts = (jax.__version__, jaxlib.__version__, version("diffrax"), equinox.__version__,
              getattr(eqx_errors, "EQX_ON_ERROR", "?"), str(jax.config.jax_enable_x64),
-             jax.default_backend(), sys.version)
+             jax.default_backend(), device.client.platform_version, device.device_kind, _processor(), sys.version)
     h.update(repr(parts).encode())
     return h.hexdigest()
+
+
+def _processor() -> str:
+    """The processor, as far as compiled code depends on it: the machine type and, on
+    Linux, the instruction-set flags of the first CPU (XLA compiles for the host's), so a
+    cache folder shared by machines of different CPUs gives each its own programs."""
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    flags = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{platform.machine()} {flags}"
 
 
 def _describe(leaf) -> str:
@@ -196,10 +218,79 @@ def _export(fn, args, kwargs, arrays, treedef):
     try:
         exported = export.export(jax.jit(flat))(*specs)
         skeleton = box["skeleton"]
-        blob = pickle.dumps((label, bytes(exported.serialize()), skeleton))
+        compiled, executable = _compile(_callable(exported, label), specs, exported.mlir_module())
+        blob = pickle.dumps((label, bytes(exported.serialize()), skeleton, executable))
     except Exception:  # noqa: BLE001 - a host callback, an unpicklable static value, no `flatbuffers`
         return None
-    return (_callable(exported, label), skeleton), blob
+    return (compiled, skeleton), blob
+
+
+def _compile(run, specs, module: str):
+    """`run` compiled for `specs`, and its executable serialised (`_load` reads it), or None
+    where it cannot be kept: a backend that cannot serialise it, a call to a library other
+    than LAPACK (its functions might not be registered in the process that loads it, which
+    would crash there), or XLA's code taken from the compilation cache (an executable read
+    from the cache serialises without its compiled functions: calling it after loading
+    fails, "Function ... not found")."""
+    import jax
+    from jax.experimental import serialize_executable
+
+    hits = []
+
+    def listen(event, **kw):
+        if event == "/jax/compilation_cache/cache_hits":
+            hits.append(event)
+
+    jax.monitoring.register_event_listener(listen)
+    try:
+        compiled = run.lower(*specs).compile()
+    finally:
+        jax.monitoring.unregister_event_listener(listen)
+    targets = set(re.findall(r"custom_call @([\w.]+)", module))
+    if hits or any(not t.startswith("lapack_") for t in targets):
+        return compiled, None
+    try:
+        return compiled, (*serialize_executable.serialize(compiled), bool(targets))
+    except Exception:  # noqa: BLE001 - a backend without serialisation: the traced program is kept
+        return compiled, None
+
+
+def _load(executable, fallback):
+    """The compiled program from its serialised executable, or `fallback()` (the traced
+    program, compiled from the compilation cache) where it cannot be loaded or its first
+    call fails here.
+
+    A program that calls LAPACK (a linear solve, an eigendecomposition) finds its
+    functions only once JAX has registered them, which it does when it lowers such a call
+    (and a deserialised program is not lowered): without that it crashes, so they are
+    registered first, as `jax.export` does for an exported program."""
+    if executable is None:
+        return fallback()
+    from jax.experimental import serialize_executable
+
+    *serialised, lapack = executable
+    try:
+        if lapack:
+            from jax._src.lax import linalg
+
+            linalg.initialize_lapack()
+        compiled = serialize_executable.deserialize_and_load(*serialised)
+    except Exception:  # noqa: BLE001 - another device or runtime than the key describes, JAX moved it
+        return fallback()
+    state = {"call": None}
+
+    def call(*xs):
+        if state["call"] is not None:
+            return state["call"](*xs)
+        try:
+            out = compiled(*xs)
+        except Exception:  # noqa: BLE001 - an executable that does not run here: the traced program
+            state["call"] = fallback()
+            return state["call"](*xs)
+        state["call"] = compiled
+        return out
+
+    return call
 
 
 def _callable(exported, label):
@@ -227,8 +318,8 @@ def _read(folder, key):
     path = os.path.join(folder, key + ".bin")
     try:
         with open(path, "rb") as f:
-            label, blob, skeleton = pickle.load(f)
-        return _callable(export.deserialize(bytearray(blob)), label), skeleton
+            label, blob, skeleton, executable = pickle.load(f)
+        return _load(executable, lambda: _callable(export.deserialize(bytearray(blob)), label)), skeleton
     except FileNotFoundError:
         return None
     except Exception as e:  # noqa: BLE001 - a damaged or foreign file: trace afresh, replace it

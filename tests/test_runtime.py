@@ -2,6 +2,7 @@
 
 import json
 import os
+import pickle
 import subprocess
 import sys
 
@@ -104,6 +105,12 @@ def test_cli_stores_its_programs_in_the_compilation_cache(tmp_path):
     # _setup, _advance, _finish, and the mesh lines twice: with the noise floor (a 0.02 s
     # record is too short for one, `mesh_report` says so) and without
     assert len(programs) == 5, programs
+    # each compiled afresh, so each keeps its executable, which the second process loads
+    # (_setup's linear solve and _finish's eigenvalues call LAPACK: loading them without
+    # registering its functions first would crash that process)
+    kept = {pickle.loads(p.read_bytes())[0]: pickle.loads(p.read_bytes())[3] for p in programs}
+    assert all(e is not None for e in kept.values()), kept.keys()
+    assert kept["_setup"][-1] and kept["_finish"][-1] and not kept["_advance"][-1]
     stamps = {p.name: p.stat().st_mtime_ns for p in programs}
     second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert second.returncode == 0, second.stderr
@@ -148,6 +155,7 @@ def test_program_cache_reads_back_without_tracing_and_falls_back(tmp_path, monke
         out = g(x, 2.0, power=3)
         assert out["power"] == 3 and jnp.array_equal(out["y"], jnp.sin(x) ** 3 * 2.0)
         assert len(list(folder.glob("*.bin"))) == 1
+        assert pickle.loads(next(folder.glob("*.bin")).read_bytes())[3] is not None  # compiled afresh
         P._loaded.clear()  # as a new process
         n = len(traces)
         again = g(x + 1.0, 2.0, power=3)
@@ -174,6 +182,59 @@ def test_program_cache_reads_back_without_tracing_and_falls_back(tmp_path, monke
         assert len(list(folder.glob("*.bin"))) == 2
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_program_cache_keeps_no_executable_read_from_the_compilation_cache(tmp_path, monkeypatch):
+    """An executable that XLA's compilation cache supplied serialises without its compiled
+    functions (calling it after loading fails), so a program whose code came from there is
+    kept as its traced program only, and reads back from that; an executable that loads but
+    fails on its first call is replaced by the traced program."""
+    import equinox as eqx
+    import jax
+
+    from gearjax import _programs as P
+
+    traces = []
+
+    @eqx.filter_jit
+    def f(x):
+        traces.append(1)
+        return jnp.cos(x) * 3.0
+
+    g = P.cached(f)
+    monkeypatch.setattr(P, "_loaded", {})
+    monkeypatch.setattr(P, "_refused", set())
+    folder = tmp_path / "gearjax-programs"
+    before = (jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)
+    x = jnp.linspace(0.0, 1.0, 5)
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # XLA's code kept too
+        want = g(x)
+        (path,) = folder.glob("*.bin")
+        assert pickle.loads(path.read_bytes())[3] is not None
+        path.unlink()
+        P._loaded.clear()
+        assert jnp.array_equal(g(x), want)  # traced again, compiled code from the compilation cache
+        assert pickle.loads(path.read_bytes())[3] is None
+        P._loaded.clear()
+        n = len(traces)
+        assert jnp.array_equal(g(x + 1.0), jnp.cos(x + 1.0) * 3.0)
+        assert len(traces) == n
+
+        def broken(*args):
+            def call(*xs):
+                raise RuntimeError("NOT_FOUND: Function fusion not found")
+            return call
+
+        from jax.experimental import serialize_executable
+
+        monkeypatch.setattr(serialize_executable, "deserialize_and_load", broken)
+        load = P._load((b"", None, None, False), lambda: jax.jit(lambda v: v * 2.0))
+        assert jnp.array_equal(load(x), x * 2.0) and jnp.array_equal(load(x + 1.0), (x + 1.0) * 2.0)
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before[0])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", before[1])
 
 
 def test_concrete_values_compile_no_programs_and_import_no_diffrax():

@@ -336,7 +336,7 @@ def simulate(gearbox: Gearbox, op: OperatingPoint, *, duration: float = 1.0, set
         run = _simulate_cached if V.is_concrete(gearbox, op, y0_offset) else _simulate
         resp = run(gearbox, op, y0_offset, n_out=n_out, fs=float(fs), settle=float(settle), dt=float(dt),
                          solver=solver, adaptive=adaptive, rtol=rtol, atol=atol, max_steps=int(max_steps),
-                         progress=solver_progress_meter(progress), init=init, adjoint=adjoint, form=form,
+                         progress=bool(progress), init=init, adjoint=adjoint, form=form,
                          sensor_filter=sensor_filter)
     if throw:
         if V.is_concrete(resp.status):
@@ -450,7 +450,7 @@ def _simulate(gearbox, op, y0_offset, *, n_out, fs, settle, dt, solver, adaptive
     sol = diffrax.diffeqsolve(
         term, stepper, t0=0.0, t1=t1, dt0=dt, y0=y0, args=model,
         saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller, max_steps=max_steps,
-        throw=False, progress_meter=progress,
+        throw=False, progress_meter=solver_progress_meter(progress),
         adjoint=diffrax.ForwardMode() if adjoint == "forward" else diffrax.RecursiveCheckpointAdjoint(),
     )
     max_steps_hit = sol.result == diffrax.RESULTS.max_steps_reached
