@@ -35,10 +35,11 @@ def make_run(n_steps: int, dt: float = 5e-6, vector_field=vector_field):
         y0 = jnp.concatenate([static_equilibrium(m), jnp.zeros(19)])
 
         def step(y, t):
-            k1 = vector_field(t, y, m)
-            k2 = vector_field(t + dt / 2, y + dt / 2 * k1, m)
-            k3 = vector_field(t + dt / 2, y + dt / 2 * k2, m)
-            k4 = vector_field(t + dt, y + dt * k3, m)
+            ms = m.for_step(t, y)  # what the model holds for the step's stages, as RK4Unrolled does
+            k1 = vector_field(t, y, ms)
+            k2 = vector_field(t + dt / 2, y + dt / 2 * k1, ms)
+            k3 = vector_field(t + dt / 2, y + dt / 2 * k2, ms)
+            k4 = vector_field(t + dt, y + dt * k3, ms)
             return y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
 
         return jax.lax.scan(step, y0, jnp.arange(n_steps) * dt)[0]

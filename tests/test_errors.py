@@ -127,6 +127,61 @@ def test_fused_and_by_stage_forms_agree_with_errors(friction):
     assert np.all(share <= 1 + 1e-12) and np.all(share >= 0) and share.min() < 0.99  # pairs do separate
 
 
+def test_teeth_and_runout_held_for_a_step_give_the_forces_found_at_each_stage():
+    """`Model.for_step` (what `RK4Unrolled` holds for the four stages of a step: each
+    pair's teeth, found where the pair is mid-way out of contact, and the runout's sines
+    and cosines at the step's start, turned by `_turn`) gives the forces of the teeth and
+    the runout found afresh, at the step's middle and end, for 2000 steps of 5 us that
+    include pairs changing teeth within the step (counted, so the test sees them), on a
+    grade-8 gearbox with a broken tooth, and with per-tooth wear. Unworn teeth enter
+    contact where their slot's count of periods changes: a held count that changed there
+    would give a pair entering contact within the step no force."""
+    gb = gj.with_manufacturing_errors(GB, 8, 1)
+    gb = gj.with_breakage(gb, gj.ToothBreakage(0.3, "triangular", "gear", 5), stage=2)
+    worn = gj.with_wear(gb, 0.04, 1, "pinion", tooth_variation=0.4, seed=2)
+    worn = gj.with_wear(worn, 0.03, 2, "gear", tooth_variation=0.3, seed=3)
+    y0 = D.initial_state(D.build_model(GB, OP))
+    h = 5e-6
+    t0 = np.arange(2000) * h + 0.0031
+    for box in (gb, worn):
+        _check_held_step(D.build_model(box, OP), y0, h, t0)
+    d = np.linspace(-0.1, 0.1, 401)
+    for a0 in (0.0, 1.0, 2.5, -4.0):
+        s, c = D._turn(jnp.sin(a0), jnp.cos(a0), jnp.asarray(d))
+        assert float(jnp.max(jnp.abs(s - np.sin(a0 + d)))) < 5e-15
+        assert float(jnp.max(jnp.abs(c - np.cos(a0 + d)))) < 5e-15
+
+
+def _check_held_step(m, y0, h, t0):
+    q, v = y0[:18], y0[18:36]
+
+    @jax.jit
+    def worst(t0):
+        def one(t):
+            held = m.for_step(t, y0)
+            assert held.step is not None
+            out = []
+            for c in (0.5, 1.0):
+                f = D.generalized_forces(m, t + c * h, q, v, 0.0)
+                g = D.generalized_forces(held, t + c * h, q, v, 0.0)
+                out.append(jnp.max(jnp.abs(f - g)) / jnp.max(jnp.abs(f)))
+            return jnp.max(jnp.stack(out))
+        return jax.vmap(one)(t0)
+
+    err = float(jnp.max(worst(jnp.asarray(t0))))
+    L = m.layout
+    _, _, stage = D._pair_stage(m.gearbox)
+
+    def periods(t):  # periods each pair slot has passed, counted from the start of its contact
+        s = np.asarray(L.r_bp) * (np.asarray(L.omega_p) * t + np.asarray(q[D._IP]))
+        return np.floor((s[stage] + np.asarray(L.offset)) / np.asarray(L.period))
+
+    changes = sum(int(np.sum(periods(t + h) != periods(t))) for t in t0)
+    print(f"held step: worst {err:.2e}, {changes} changes of teeth within a step")
+    assert err < 1e-13
+    assert changes >= 10, changes
+
+
 def test_friction_series_of_each_pair_equal_the_stage_series_without_errors():
     """With every error zero each pair of a stage carries the stage's load per length, so
     the friction integrand's series of each pair (the pair-by-pair path, `n_nodes`) equal

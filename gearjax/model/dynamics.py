@@ -52,6 +52,15 @@ class Model(NamedTuple):
     feedforward: jnp.ndarray  # motor feed-forward torque (N m)
     drag: jnp.ndarray  # churning drag torque on the stage-2 gear (N m, `gearbox.Churning`)
     layout: "Layout"  # constant arrays of the fused vector field (`generalized_forces`)
+    step: "StepConstants | None" = None  # held for the stages of one solver step (`for_step`)
+
+    def for_step(self, t, y) -> "Model":
+        """This model with the `StepConstants` of the solver step that starts at (t, y),
+        for every stage of that step (`solvers.RK4Unrolled` calls it); unchanged where
+        they have nothing to hold (no manufacturing errors)."""
+        if self.layout.errors is None or not uses_errors(self.gearbox):
+            return self
+        return self._replace(step=step_constants(self, t, y[:N_DOF]))
 
 
 # Indices in q of the two stages' pinion / gear rotations and the y (line of action), z
@@ -146,6 +155,74 @@ def _hunting_table(stage, T, terms):
     h = np.arange(math.lcm(stage.z_p, stage.z_g))
     dev = pair_deviations(T[h % stage.z_p], T[stage.z_p + h % stage.z_g], terms)
     return jnp.stack([dev[k] for k in _pair_columns(terms)], axis=1)
+
+
+class StepConstants(NamedTuple):
+    """What the manufacturing errors need of a solver step's start, found once there
+    (`step_constants`) and held for the step's stages (`Model.for_step`).
+
+    - Which teeth form each pair, and so its row of `ErrorLayout.pairs`. Held, a pair
+      changes teeth where its position passes the middle of its stretch out of contact
+      (`_wrap_point`) instead of where its contact begins, and in one step a pair moves a
+      small part of that stretch (29 and 12 um of 1.8 and 1.2 mm on the thesis stages at
+      1485 rpm and dt = 5 us), so a pair in contact anywhere in the step is formed by the
+      same teeth as at its start: the held row gives the forces of a row found at each
+      stage. (A pair out of contact carries no force whatever its row.)
+    - The runout's angles (pinion, gear) x stage and their sines and cosines: a stage's
+      are those of the start turned by the small angle between them (`_turn`).
+    """
+
+    wraps: jnp.ndarray  # (P,) periods each pair slot has passed, counted from `_wrap_point`
+    rows: jnp.ndarray | None  # (P, C') each pair's deviations; None without per-tooth terms
+    angle: jnp.ndarray  # (2, 2) runout angles at the step's start (rad)
+    sin: jnp.ndarray  # (2, 2) their sines
+    cos: jnp.ndarray  # (2, 2) their cosines
+
+
+def _runout_angles(model, t, q):
+    """(2, 2) the angles (rad) of the runout of the pinions and the gears, per stage."""
+    L, ro = model.layout, model.layout.errors.runout
+    return jnp.stack([L.omega_p * t + q[_IP] + ro[1], L.omega_g * t + q[_IG] + ro[3]])
+
+
+def _turn(sin0, cos0, d):
+    """The sine and cosine of a0 + d from those of a0 and the small angle d (rad): d's own
+    by their series to d^7 and d^8, whose first terms left out are below 3e-15 for |d| <=
+    0.1 rad (a step that turns a gear by 0.1 rad, 0.65 ms at the thesis input speed, is far
+    beyond a stable RK4 step of this model); products and sums only, where a sine and a
+    cosine of the whole angle take a range reduction."""
+    d2 = d * d
+    s = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))
+    c = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))))
+    return sin0 * c + cos0 * s, cos0 * c - sin0 * s
+
+
+def _wrap_point(model):
+    """(P,) the position (m, on the pair's own period, negative) where a pair slot changes
+    teeth for `StepConstants`: the middle of its stretch out of contact, between the end
+    of its contact zone (L_CD + B, the spur line at B = 0) and the next period's start."""
+    L, E = model.layout, model.layout.errors
+    spur = np.array([s.spur for s in model.gearbox.stages])[_pair_stage(model.gearbox)[2]]
+    return 0.5 * (E.L_CD + jnp.where(spur, 0.0, L.B) - L.period)
+
+
+def _pair_rows(gearbox, E, wraps):
+    """(P, C') each pair's row of `E.pairs` from the periods its slot has passed."""
+    local, n_p, H, first = _tooth_rows(gearbox)
+    seq = n_p * wraps - local  # an integer: mod H by floor((seq + 1/2) / H), exact for any rounding of 1/H
+    return E.pairs[(first + seq - H * jnp.floor((seq + 0.5) * (1.0 / H))).astype(jnp.int32)]
+
+
+def step_constants(model, t, q) -> StepConstants:
+    """The `StepConstants` at time t and displacements q (18,) (`Model.for_step`)."""
+    gb, L, E = model.gearbox, model.layout, model.layout.errors
+    _, _, stage = _pair_stage(gb)
+    s_along = L.r_bp * (L.omega_p * t + q[_IP])
+    P_i = jnp.where(stage == 0, s_along[0], s_along[1]) + L.offset
+    wraps = jnp.floor((P_i - _wrap_point(model)) * E.inv_period)
+    angle = _runout_angles(model, t, q)
+    sin, cos = sincos(angle)
+    return StepConstants(wraps, _pair_rows(gb, E, wraps) if error_terms(gb) else None, angle, sin, cos)
 
 
 def _tooth_rows(gearbox):
@@ -529,15 +606,14 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None, share: bool 
     a_lo, a_hi = L.a_lo, L.a_hi
     if E is not None:  # the teeth in each pair slot (`faults.tooth_in_mesh`): pinion tooth seq mod
         # z_p, gear tooth seq mod z_g, both given by seq mod lcm(z_p, z_g), the row of the pairing
-        local, n_p, H, first = _tooth_rows(gb)
         P_i = per_pair(s_along) + L.offset
-        wraps = jnp.floor(P_i * E.inv_period)
+        held = model.step  # the teeth of each pair held for a solver step (`StepConstants`)
+        wraps = jnp.floor(P_i * E.inv_period) if held is None else held.wraps
         DL = P_i - wraps * L.period  # the same position, with the wrap count it shares with the tooth index
-        seq = n_p * wraps - local  # an integer: mod H by floor((seq + 1/2) / H), exact for any rounding of 1/H
         terms = error_terms(gb)
         dev = {"e": None, "slope": None, "lead": None, "wear_p": None}
         if terms:
-            D = E.pairs[(first + seq - H * jnp.floor((seq + 0.5) * (1.0 / H))).astype(jnp.int32)]
+            D = _pair_rows(gb, E, wraps) if held is None else held.rows
             dev.update({k: D[:, i] for i, k in enumerate(_pair_columns(terms))})
         if dev["wear_p"] is not None:  # per-tooth wear
             a1, a2 = dev["wear_p"], E.L_CD - dev["wear_g"]
@@ -558,14 +634,16 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None, share: bool 
     l_sum = stage_sums(jnp.sum(segs.length, axis=1))  # (2,)
     ms = gb.mesh_stiffness
     if E is not None:  # pair by pair (`contact_forces`)
-        theta_p, theta_g = L.omega_p * t + q[_IP], L.omega_g * t + q[_IG]
         wp_abs, wg_abs = L.omega_p + v[_IP], L.omega_g + v[_IG]
         ro = E.runout
         # (pinion, gear) x stage, summed over the gears: the sums end a kernel, so each cosine
         # and sine is evaluated once and not again in every kernel that reads r
-        angle = jnp.stack([theta_p + ro[1], theta_g + ro[3]])
+        angle = _runout_angles(model, t, q)
         amp = jnp.stack([ro[0], ro[2]])
-        sin, cos = sincos(angle)  # vectorised; jnp.sin and jnp.cos are calls per element (`_math`)
+        if held is None:  # vectorised; jnp.sin and jnp.cos are calls per element (`_math`)
+            sin, cos = sincos(angle)
+        else:
+            sin, cos = _turn(held.sin, held.cos, angle - held.angle)
         r = amp[0] * cos[0] + amp[1] * cos[1]
         r_dot = -(amp[0] * sin[0] * wp_abs + amp[1] * sin[1] * wg_abs)
         F_seg, in_contact, _ = contact_forces(per_pair(defl + r), per_pair(defl_dot + r_dot), DL, segs, dev,

@@ -39,7 +39,10 @@ class RK4Unrolled(diffrax.AbstractSolver):
     (tests/test_dynamics.py: translations within 2.3e-15 and rates within 1.1e-12 of their
     largest values after 0.05 s). `simulate(solver="rk4")` uses it unless `adjoint="reverse"`:
     it is faster per step forward and in forward mode, while under `jax.grad` its reverse
-    pass is the slower one (benchmarks/README.md has the measurements)."""
+    pass is the slower one (benchmarks/README.md has the measurements). Where `args` has a
+    `for_step(t0, y0)` (`dynamics.Model`), the stages of a step are evaluated with what it
+    returns: with manufacturing errors, each pair's teeth and the runout's sines and
+    cosines found once per step instead of at every stage (`dynamics.StepConstants`)."""
 
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
@@ -52,6 +55,8 @@ class RK4Unrolled(diffrax.AbstractSolver):
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         h = t1 - t0
+        # what the model holds for the stages of one step (`dynamics.Model.for_step`)
+        args = args.for_step(t0, y0) if hasattr(args, "for_step") else args
         k1 = terms.vf(t0, y0, args)
         k2 = terms.vf(t0 + 0.5 * h, y0 + (0.5 * h) * k1, args)
         k3 = terms.vf(t0 + 0.5 * h, y0 + (0.5 * h) * k2, args)
