@@ -1,6 +1,7 @@
 """Forward-model cost: microseconds per RK4 step of the thesis gearbox, one trajectory:
 the bare vector field in a `lax.scan` RK4 for three friction models, the EHL step with
-grade-6 manufacturing errors beside exact gears, then the EHL step in diffrax's loop with
+grade-6 manufacturing errors beside exact gears (alternated in many short runs, the median
+of each round's ratio), then the EHL step in diffrax's loop with
 two RK4 implementations, and through `gj.simulate` (point samples, and the sinc2 sensor,
 whose accelerations come from the saved displacements instead of a vector-field
 evaluation per sample).
@@ -9,7 +10,7 @@ Separates compile time from run time, warms up, blocks until ready, and measures
 friction models side by side in one process (absolute times on a shared machine are
 noise; the ratios are what to compare). Usage:
 
-    python benchmarks/forward_step.py [--steps N] [--quick] [--json OUT.json]
+    python benchmarks/forward_step.py [--steps N] [--error-steps N] [--error-rounds K] [--quick] [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import gearjax as gj
 from gearjax.model.dynamics import build_model, static_equilibrium, vector_field
@@ -51,6 +53,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--quick", action="store_true", help="smoke mode for CI: few steps, no timing claims")
+    ap.add_argument("--error-steps", type=int, default=4000, help="steps per run of the manufacturing-error rows")
+    ap.add_argument("--error-rounds", type=int, default=40, help="alternations of the manufacturing-error rows")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     n = 200 if a.quick else a.steps
@@ -73,22 +77,34 @@ def main(argv=None):
     for r in rows:
         print(f"{r['friction']:10s} {r['us_per_rk4_step']:10.2f} {r['us_per_rk4_step'] / base:14.2f} {r['first_call_s']:15.2f}")
     # manufacturing errors: the EHL step with grade-6 errors on every gear (pair-by-pair contact
-    # with the smoothed contact law) beside the exact gears, measured in alternation
+    # with the smoothed contact law) beside the exact gears, in alternation: many short runs and
+    # the median of each round's ratio, since this machine's speed drifts within a minute and a
+    # best of a few long runs can catch one program in a fast spell and the other in a slow one
     err_gb = {"exact gears": gb, "grade-6 errors": gj.with_manufacturing_errors(gb, 6, 0),
               "grade-6 + wear variation": gj.with_wear(gj.with_manufacturing_errors(gb, 6, 0), 0.05, 1, "pinion",
                                                        tooth_variation=0.3, seed=1)}
-    best = {k: float("inf") for k in err_gb}
+    n_err = 200 if a.quick else a.error_steps
+    run_err = make_run(n_err)
+    times = {k: [] for k in err_gb}
     for g in err_gb.values():
-        jax.block_until_ready(run(g, op))
-    for _ in range(1 if a.quick else 5):
+        jax.block_until_ready(run_err(g, op))
+    for _ in range(1 if a.quick else a.error_rounds):
         for k, g in err_gb.items():
             t0 = time.perf_counter()
-            jax.block_until_ready(run(g, op))
-            best[k] = min(best[k], time.perf_counter() - t0)
-    err_rows = [{"gears": k, "us_per_rk4_step": v / n * 1e6, "x_exact": v / best["exact gears"], "steps": n}
-                for k, v in best.items()]
+            jax.block_until_ready(run_err(g, op))
+            times[k].append((time.perf_counter() - t0) / n_err * 1e6)
+    exact = times["exact gears"]
+    err_rows = []
+    for k, v in times.items():
+        ratios = np.sort([x / e for x, e in zip(v, exact)])
+        q1, q3 = np.quantile(ratios, [0.25, 0.75])
+        err_rows.append({"gears": k, "us_per_rk4_step_median": float(np.median(v)), "us_per_rk4_step_best": min(v),
+                         "x_exact_median": float(np.median(ratios)), "x_exact_quartiles": [float(q1), float(q3)],
+                         "x_exact_best": min(v) / min(exact), "rounds": len(v), "steps": n_err})
     for r in err_rows:
-        print(f"EHL, {r['gears']:26s} {r['us_per_rk4_step']:8.2f} us/step  {r['x_exact']:.3f} x exact gears")
+        print(f"EHL, {r['gears']:26s} {r['us_per_rk4_step_median']:8.2f} us/step (median)  "
+              f"{r['x_exact_median']:.3f} x exact gears (median of {r['rounds']} rounds; quartiles "
+              f"{r['x_exact_quartiles'][0]:.3f}-{r['x_exact_quartiles'][1]:.3f}; best over best {r['x_exact_best']:.3f})")
     # the same EHL step through diffrax's loop (saving every 4th step, as simulate does), with
     # the written-out RK4 that simulate uses and with diffrax's tableau RK4; then gj.simulate
     # itself (initial state, sampled accelerations and sensor signal included)

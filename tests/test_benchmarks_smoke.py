@@ -23,6 +23,9 @@ def test_forward_step_quick(tmp_path):
     sim = json.loads(out.read_text())["simulate_rows"]
     assert [r["path"] for r in sim] == ["diffrax, RK4Unrolled", "diffrax, tableau RK4", "gj.simulate",
                                       "gj.simulate, sinc2 sensor"]
+    err = json.loads(out.read_text())["error_rows"]
+    assert [r["gears"] for r in err] == ["exact gears", "grade-6 errors", "grade-6 + wear variation"]
+    assert err[0]["x_exact_median"] == 1.0 and all(r["us_per_rk4_step_median"] > 0 for r in err)
 
 
 def load(name):

@@ -12,6 +12,7 @@ import math
 from typing import NamedTuple
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -293,6 +294,18 @@ def contact_forces(lam, lam_dot, DL, seg, dev, L_CD, inv_B, spur, k_l, c_mesh, l
     rate = lam_dot if a is None else lam_dot + a * s_dot
     per_length = k_l[:, None] * mean_h + (c_mesh * rate * reciprocal(_max(l_sum, 1e-9)))[:, None] * mean_dh
     return seg.length * per_length, mean_dh, per_length
+
+
+def _unrolled_sum(x, axis: int = 0):
+    """Sum of `x` over a short static `axis`, as adds of its slices in order: elementwise
+    operations that XLA:CPU fuses into the kernel that reads the sum, where a reduction
+    ends a kernel (the per-stage sums of the pair values; benchmarks/README.md,
+    "Manufacturing errors")."""
+    n = x.shape[axis]
+    out = jax.lax.index_in_dim(x, 0, axis, keepdims=False)
+    for i in range(1, n):
+        out = out + jax.lax.index_in_dim(x, i, axis, keepdims=False)
+    return out
 
 
 def _pair_stage(gearbox):
@@ -589,8 +602,9 @@ def generalized_forces(model: Model, t, q, v, e_int, friction=None, share: bool 
 
     def stage_sums(x):  # (P,) pair values -> (2,) per-stage sums, by slices: a product with a
         # stage indicator is rewritten to a dot product under vmap and in forward mode, which
-        # XLA:CPU hands to a library call, twice as slow under jacfwd (benchmarks/README.md)
-        return jnp.stack([jnp.sum(x[:n1]), jnp.sum(x[n1:])])
+        # XLA:CPU hands to a library call, twice as slow under jacfwd (benchmarks/README.md);
+        # the slices added one by one, not reduced, so that no sum ends a kernel of its own
+        return jnp.stack([_unrolled_sum(x[:n1]), _unrolled_sum(x[n1:])])
 
     def deflection(x):
         return L.r_bp * x[_IP] - L.r_bg * x[_IG] + x[_YP] - x[_YG] + L.tan_axial * (x[_ZP] - x[_ZG])
