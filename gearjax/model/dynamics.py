@@ -12,7 +12,6 @@ import math
 from typing import NamedTuple
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -296,15 +295,13 @@ def contact_forces(lam, lam_dot, DL, seg, dev, L_CD, inv_B, spur, k_l, c_mesh, l
     return seg.length * per_length, mean_dh, per_length
 
 
-def _unrolled_sum(x, axis: int = 0):
-    """Sum of `x` over a short static `axis`, as adds of its slices in order: elementwise
-    operations that XLA:CPU fuses into the kernel that reads the sum, where a reduction
-    ends a kernel (the per-stage sums of the pair values; benchmarks/README.md,
-    "Manufacturing errors")."""
-    n = x.shape[axis]
-    out = jax.lax.index_in_dim(x, 0, axis, keepdims=False)
-    for i in range(1, n):
-        out = out + jax.lax.index_in_dim(x, i, axis, keepdims=False)
+def _unrolled_sum(x):
+    """Sum of a short 1-D `x` as adds of its elements in order: elementwise operations that
+    XLA:CPU fuses into the kernel that reads the sum, where a reduction ends a kernel (the
+    per-stage sums of the pair values; benchmarks/README.md, "Manufacturing errors")."""
+    out = x[0]
+    for i in range(1, x.shape[0]):
+        out = out + x[i]
     return out
 
 
