@@ -96,7 +96,7 @@ def main(argv=None):
     exact = times["exact gears"]
     err_rows = []
     for k, v in times.items():
-        ratios = np.sort([x / e for x, e in zip(v, exact)])
+        ratios = [x / e for x, e in zip(v, exact)]
         q1, q3 = np.quantile(ratios, [0.25, 0.75])
         err_rows.append({"gears": k, "us_per_rk4_step_median": float(np.median(v)), "us_per_rk4_step_best": min(v),
                          "x_exact_median": float(np.median(ratios)), "x_exact_quartiles": [float(q1), float(q3)],
